@@ -1,9 +1,111 @@
-"""The ``skylane`` command line."""
+"""The ``skylane`` command line (typer). Heavy modules are imported inside each command, so ``--help`` is instant."""
+
+from __future__ import annotations
+
+import json
+import sys
+from pathlib import Path
+from typing import Annotated, Optional
 
 import typer
 
 app = typer.Typer(no_args_is_help=True, add_completion=False, help="skylane: UAVs on an aerial highway.")
+config_app = typer.Typer(no_args_is_help=True, help="Show or validate a skylane config (TOML).")
+plot_app = typer.Typer(no_args_is_help=True, help="Figures of the models.")
+app.add_typer(config_app, name="config")
+app.add_typer(plot_app, name="plot")
+
+
+def _fail(message: str) -> None:
+    typer.secho(message, fg=typer.colors.RED, err=True)
+    raise typer.Exit(2)
+
+
+@config_app.command("show")
+def config_show(file: Annotated[Optional[Path], typer.Argument(help="a TOML file; default: SPEC.md defaults")] = None):
+    """Print the resolved config as TOML (defaults filled in)."""
+    import tomli_w
+
+    from skylane.config import ConfigError, SkylaneConfig, load_config
+
+    try:
+        cfg = load_config(file) if file else SkylaneConfig()
+    except (ConfigError, OSError) as err:
+        _fail(str(err))
+    typer.echo(tomli_w.dumps(cfg.to_dict()))
+
+
+@config_app.command("validate")
+def config_validate(file: Annotated[Path, typer.Argument(help="the TOML file to check")]):
+    """Exit 0 if FILE is a valid skylane config, else print the offending field, value and allowed range."""
+    from skylane.config import ConfigError, load_config
+
+    try:
+        load_config(file)
+    except (ConfigError, OSError) as err:
+        _fail(f"{file}: {err}")
+    typer.echo(f"{file}: valid")
+
+
+@plot_app.command("radio")
+def plot_radio(
+    out: Annotated[Path, typer.Option(help="output folder")] = Path("figures"),
+    seed: Annotated[int, typer.Option(help="seed of the SIR map's BS layout")] = 0,
+):
+    """Path loss, LoS probability, antenna pattern and an SIR map (3GPP TR 36.777 / TR 38.901)."""
+    from skylane.radio.plots import write_radio_figures
+
+    for path in write_radio_figures(out, seed=seed):
+        typer.echo(str(path))
+
+
+@app.command("bench")
+def bench(
+    as_json: Annotated[bool, typer.Option("--json", help="print one JSON object")] = False,
+    quick: Annotated[bool, typer.Option(help="smaller batches (a smoke run, not a measurement)")] = False,
+):
+    """Measure the simulator and learner speed, single-threaded (radio, traffic, env, learner)."""
+    from skylane.bench import run_all
+
+    results = run_all(quick=quick, progress=not as_json)
+    if as_json:
+        typer.echo(json.dumps(results, indent=2))
+    else:
+        width = max(map(len, results))
+        for key, value in results.items():
+            typer.echo(f"{key:<{width}}  {value:,.1f}" if isinstance(value, float) else f"{key:<{width}}  {value}")
+
+
+def _register_optional_commands() -> None:
+    """Commands of the later layers (agents, env rendering, experiments), added where those modules exist."""
+    try:
+        from skylane.agents.commands import evaluate_command, train_command
+    except ImportError:
+        pass
+    else:
+        app.command("train")(train_command)
+        app.command("evaluate")(evaluate_command)
+    try:
+        from skylane.env.render import render_command
+    except ImportError:
+        pass
+    else:
+        app.command("render")(render_command)
+    try:
+        from skylane.experiments.commands import reproduce_command, sweep_command
+    except ImportError:
+        pass
+    else:
+        app.command("sweep")(sweep_command)
+        app.command("reproduce")(reproduce_command)
+
+
+_register_optional_commands()
 
 
 def main() -> None:
-    app()
+    app(prog_name="skylane")
+
+
+if __name__ == "__main__":  # pragma: no cover
+    sys.exit(main())

@@ -1,0 +1,101 @@
+"""Candidate sets B_k(t) and the weighted rate of Eqs. 11-12 (SPEC.md section 4)."""
+
+from __future__ import annotations
+
+import numba as nb
+import numpy as np
+
+NO_BS = -1  # padding of candidate lists and the serving BS of a disconnected UAV
+
+
+@nb.njit(cache=True)
+def _candidate_sets(d3d, sir_db, alive, n_rf, d_th, gamma_th, out):
+    n_envs, n_uavs, n_bs = d3d.shape
+    order = np.empty(n_bs, dtype=np.int64)
+    for e in range(n_envs):
+        for k in range(n_uavs):
+            for s in range(n_rf):
+                out[e, k, s] = NO_BS
+            if not alive[e, k]:
+                continue
+            order[:] = np.argsort(d3d[e, k], kind="mergesort")  # nearest first; stable, so ties by BS index
+            s = 0
+            for j in range(n_bs):
+                i = order[j]
+                if s == n_rf:
+                    break
+                if d3d[e, k, i] <= d_th and sir_db[e, k, i] >= gamma_th:
+                    out[e, k, s] = i
+                    s += 1
+
+
+def candidate_sets(
+    d3d_m: np.ndarray, sir_db: np.ndarray, alive: np.ndarray, n_rf: int, d_th_m: float, gamma_th_db: float
+) -> np.ndarray:
+    """B_k(t): the ``n_rf`` nearest BSs with d3D <= d_th and SIR >= gamma_th (paper section II-C), nearest first.
+
+    Shapes: d3d_m, sir_db [E, U, B]; alive [E, U]. Returns BS indices [E, U, n_rf], padded with -1; a UAV that is not
+    alive has no candidates.
+    """
+    out = np.empty(d3d_m.shape[:2] + (n_rf,), dtype=np.int64)
+    _candidate_sets(d3d_m, sir_db, alive, n_rf, float(d_th_m), float(gamma_th_db), out)
+    return out
+
+
+@nb.njit(cache=True)
+def _weighted_rate(rate, cand, serving, load, ho_penalty, out):
+    n_envs, n_uavs, n_rf = cand.shape
+    for e in range(n_envs):
+        for k in range(n_uavs):
+            for s in range(n_rf):
+                i = cand[e, k, s]
+                if i == NO_BS:
+                    out[e, k, s] = -np.inf
+                    continue
+                on_i = serving[e, k] == i
+                users = load[e, i] if on_i else load[e, i] + 1
+                # The first attachment (and a re-connection) is no handover, so only a connected UAV pays mu.
+                mu = ho_penalty if (serving[e, k] != NO_BS and not on_i) else 0.0
+                out[e, k, s] = rate[e, k, i] / users * (1.0 - mu)
+
+
+def weighted_rate(
+    rate_bps: np.ndarray, cand: np.ndarray, serving: np.ndarray, load: np.ndarray, ho_penalty: float
+) -> np.ndarray:
+    """Eq. 11-12, weighted rate WR_ik = R_ik / load_ik * (1 - mu_ik) of each candidate slot.
+
+    ``load_ik`` is the number of UAVs BS i would serve if k attached to it: n_i(t) + 1 if k is not on i, else n_i(t)
+    (the paper's min(Q_i, n_i) is 0 for an empty BS, SPEC.md section 4). ``mu_ik`` (Eq. 12) is ``ho_penalty`` when
+    attaching to i would be a handover. Shapes: rate_bps [E, U, B], cand [E, U, n_rf], serving [E, U], load [E, B].
+    Padding slots get -inf.
+    """
+    out = np.empty(cand.shape, dtype=np.float64)
+    _weighted_rate(rate_bps, cand, serving, load, float(ho_penalty), out)
+    return out
+
+
+@nb.njit(cache=True)
+def _rank(cand, wr):
+    n_envs, n_uavs, n_rf = cand.shape
+    for e in range(n_envs):
+        for k in range(n_uavs):
+            # insertion sort by WR descending; strict comparison keeps the nearest-first order among ties
+            for a in range(1, n_rf):
+                c, w = cand[e, k, a], wr[e, k, a]
+                b = a - 1
+                while b >= 0 and wr[e, k, b] < w:
+                    cand[e, k, b + 1] = cand[e, k, b]
+                    wr[e, k, b + 1] = wr[e, k, b]
+                    b -= 1
+                cand[e, k, b + 1] = c
+                wr[e, k, b + 1] = w
+
+
+def rank_candidates(cand: np.ndarray, wr: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Order each candidate list by WR descending, ties by distance (SPEC.md section 4): the tele action's index.
+
+    ``cand`` must come nearest first (as from :func:`candidate_sets`); padding (-inf WR) sorts last. Returns new arrays.
+    """
+    cand, wr = cand.copy(), wr.copy()
+    _rank(cand, wr)
+    return cand, wr

@@ -1,0 +1,60 @@
+"""Handover, ping-pong and link-failure accounting (SPEC.md section 4)."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from skylane.association.candidates import NO_BS
+
+
+@dataclass
+class HandoverBook:
+    """Per-UAV counters over [n_envs, n_uavs], reset with each episode of an env copy.
+
+    - a handover eta_k(t, t+1) = 1 when k is served by different BSs in consecutive slots, both connected; the first
+      attachment is none;
+    - a ping-pong is a handover back to the BS that k left at most ``ping_pong_slots`` slots before;
+    - a link failure is a connected UAV losing its link (connected -> disconnected); re-connecting is not a handover.
+    """
+
+    handovers: np.ndarray
+    ping_pongs: np.ndarray
+    link_failures: np.ndarray
+    left_bs: np.ndarray  # the BS of k's latest handover's source, -1 if none
+    left_slot: np.ndarray  # the slot of that handover
+
+    @classmethod
+    def empty(cls, n_envs: int, n_uavs: int) -> HandoverBook:
+        z = np.zeros((n_envs, n_uavs), dtype=np.int64)
+        return cls(z.copy(), z.copy(), z.copy(), np.full_like(z, NO_BS), np.full_like(z, -(10**9)))
+
+    def reset(self, envs: np.ndarray) -> None:
+        self.handovers[envs] = 0
+        self.ping_pongs[envs] = 0
+        self.link_failures[envs] = 0
+        self.left_bs[envs] = NO_BS
+        self.left_slot[envs] = -(10**9)
+
+    def record(self, old: np.ndarray, new: np.ndarray, slot: np.ndarray, ping_pong_slots: int) -> np.ndarray:
+        """Account the change of serving BS ``old`` -> ``new`` ([E, U]) at ``slot`` ([E]); returns eta [E, U]."""
+        handover = (old != NO_BS) & (new != NO_BS) & (old != new)
+        ping_pong = handover & (new == self.left_bs) & (slot[:, None] - self.left_slot <= ping_pong_slots)
+        self.handovers += handover
+        self.ping_pongs += ping_pong
+        self.link_failures += (old != NO_BS) & (new == NO_BS)
+        self.left_bs = np.where(handover, old, self.left_bs)
+        self.left_slot = np.where(handover, slot[:, None], self.left_slot)
+        return handover
+
+    def ho_probability(self, slots_elapsed: np.ndarray) -> np.ndarray:
+        """xi_k(t): handovers of k so far / slots elapsed (the paper's HO probability in Eq. 14)."""
+        return self.handovers / np.maximum(slots_elapsed, 1)[:, None]
+
+    def state(self) -> dict[str, np.ndarray]:
+        return {k: getattr(self, k).copy() for k in self.__dataclass_fields__}
+
+    def load_state(self, state: dict[str, np.ndarray]) -> None:
+        for k in self.__dataclass_fields__:
+            setattr(self, k, np.array(state[k], dtype=np.int64))

@@ -1,0 +1,43 @@
+"""``skylane bench``: every speed figure of skylane in one run, single-threaded (SPEC.md issues 2-5)."""
+
+from __future__ import annotations
+
+import os
+from typing import Any
+
+
+def _single_thread() -> None:
+    for var in ("OMP_NUM_THREADS", "MKL_NUM_THREADS", "OPENBLAS_NUM_THREADS", "NUMBA_NUM_THREADS"):
+        os.environ.setdefault(var, "1")
+    try:
+        import torch
+
+        torch.set_num_threads(1)
+    except ImportError:  # pragma: no cover
+        pass
+
+
+def run_all(quick: bool = False, progress: bool = True) -> dict[str, Any]:
+    """Radio links/s, traffic vehicle-substeps/s, env agent-steps/s (batched and single), memory, learner updates/s."""
+    _single_thread()
+    from rich.console import Console
+
+    from skylane.agents.benchmark import measure_learner
+    from skylane.env.benchmark import measure_batched, measure_memory, measure_single
+    from skylane.radio.benchmark import measure_radio
+    from skylane.traffic.benchmark import measure_traffic
+
+    console = Console(stderr=True, quiet=not progress)
+    steps = [
+        ("radio", lambda: measure_radio(n_envs=256 if quick else 4096)),
+        ("traffic", lambda: measure_traffic(n_envs=256 if quick else 4096)),
+        ("env (batched)", lambda: measure_batched(n_envs=64 if quick else 1024, slots=20 if quick else 200)),
+        ("env (single, PettingZoo)", lambda: measure_single(slots=200 if quick else 4000)),
+        ("memory", lambda: measure_memory(n_envs=64 if quick else 1024)),
+        ("learner", lambda: measure_learner(updates=100 if quick else 2000)),
+    ]
+    results: dict[str, Any] = {}
+    for name, fn in steps:
+        with console.status(f"measuring {name} ..."):
+            results.update(fn())
+    return results

@@ -1,0 +1,455 @@
+"""One validated configuration tree for skylane (SPEC.md sections 2-7).
+
+Every section is a frozen dataclass whose defaults are the SPEC.md defaults. Each field carries its allowed range in
+its metadata, so one validator serves all of them: a bad value fails when the config is built or loaded, with a
+message that names the field, the value and what is allowed. Unknown keys in a TOML file are errors, so a typo never
+passes silently (unlike highway-env's config dicts).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import os
+import sys
+import tempfile
+import types
+import typing
+from collections.abc import Mapping
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import tomli_w
+
+if sys.version_info >= (3, 11):
+    import tomllib
+else:  # pragma: no cover
+    import tomli as tomllib
+
+__all__ = [
+    "AgentConfig",
+    "AreaConfig",
+    "AssociationConfig",
+    "BaseStationConfig",
+    "ConfigError",
+    "EpisodeConfig",
+    "HighwayConfig",
+    "ObservationConfig",
+    "RadioConfig",
+    "RewardConfig",
+    "SkylaneConfig",
+    "UavConfig",
+    "from_dict",
+    "load_config",
+    "save_config",
+    "with_overrides",
+]
+
+
+class ConfigError(ValueError):
+    """A configuration value outside what skylane accepts; ``field`` is the dotted path of the culprit."""
+
+    def __init__(self, field: str, value: Any, allowed: str):
+        self.field, self.value, self.allowed = field, value, allowed
+        super().__init__(f"config field '{field}' = {value!r} is invalid: allowed {allowed}")
+
+    def under(self, prefix: str) -> ConfigError:
+        return ConfigError(f"{prefix}.{self.field}" if prefix else self.field, self.value, self.allowed)
+
+
+def param(
+    default: Any,
+    *,
+    lo: float | None = None,
+    hi: float | None = None,
+    lo_open: bool = False,
+    choices: tuple[Any, ...] | None = None,
+    doc: str = "",
+) -> Any:
+    """A config field with its allowed range (``lo`` inclusive unless ``lo_open``; ``hi`` inclusive)."""
+    meta = {"lo": lo, "hi": hi, "lo_open": lo_open, "choices": choices, "doc": doc}
+    if isinstance(default, (list, tuple)):
+        frozen = tuple(tuple(v) if isinstance(v, list) else v for v in default)
+        return field(default_factory=lambda: frozen, metadata=meta)
+    return field(default=default, metadata=meta)
+
+
+def _range_text(meta: Mapping[str, Any]) -> str:
+    if meta.get("choices"):
+        return "one of " + ", ".join(repr(c) for c in meta["choices"])
+    lo, hi = meta.get("lo"), meta.get("hi")
+    left = "(" if meta.get("lo_open") or lo is None else "["
+    right = "]" if hi is not None else ")"
+    return f"{left}{'-inf' if lo is None else lo}, {'inf' if hi is None else hi}{right}"
+
+
+def _check_scalar(name: str, value: Any, kind: type, meta: Mapping[str, Any]) -> Any:
+    """Type- and range-check one scalar; returns it converted (an int is accepted for a float field)."""
+    if kind is bool:
+        if not isinstance(value, bool):
+            raise ConfigError(name, value, "true or false")
+        return value
+    if kind is str:
+        if not isinstance(value, str):
+            raise ConfigError(name, value, f"a string, {_range_text(meta)}")
+    elif kind is int:
+        if isinstance(value, bool) or not isinstance(value, int):
+            raise ConfigError(name, value, f"an integer in {_range_text(meta)}")
+    elif kind is float:
+        if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
+            raise ConfigError(name, value, f"a finite number in {_range_text(meta)}")
+        value = float(value)
+    choices = meta.get("choices")
+    if choices is not None:
+        if value not in choices:
+            raise ConfigError(name, value, _range_text(meta))
+        return value
+    lo, hi = meta.get("lo"), meta.get("hi")
+    if lo is not None and (value < lo or (meta.get("lo_open") and value == lo)):
+        raise ConfigError(name, value, _range_text(meta))
+    if hi is not None and value > hi:
+        raise ConfigError(name, value, _range_text(meta))
+    return value
+
+
+def _check_value(name: str, value: Any, hint: Any, meta: Mapping[str, Any]) -> Any:
+    origin = typing.get_origin(hint)
+    if origin is typing.Union or origin is types.UnionType:
+        args = [a for a in typing.get_args(hint) if a is not type(None)]
+        if value is None:
+            return None
+        return _check_value(name, value, args[0], meta)
+    if origin is tuple:
+        args = typing.get_args(hint)
+        if not isinstance(value, (list, tuple)):
+            raise ConfigError(name, value, f"a list ({_range_text(meta)} each)")
+        if len(args) == 2 and args[1] is Ellipsis:
+            return tuple(_check_value(f"{name}[{i}]", v, args[0], meta) for i, v in enumerate(value))
+        if len(value) != len(args):
+            raise ConfigError(name, value, f"a list of {len(args)} values")
+        return tuple(_check_value(f"{name}[{i}]", v, a, meta) for i, (v, a) in enumerate(zip(value, args)))
+    return _check_scalar(name, value, hint, meta)
+
+
+class _Section:
+    """Validation shared by every config section: each field against its hint and range, then ``_check``."""
+
+    def __post_init__(self) -> None:
+        hints = typing.get_type_hints(type(self))
+        for f in dataclasses.fields(self):
+            if dataclasses.is_dataclass(hints[f.name]):
+                if not isinstance(getattr(self, f.name), hints[f.name]):
+                    raise ConfigError(f.name, getattr(self, f.name), f"a {hints[f.name].__name__}")
+                continue
+            checked = _check_value(f.name, getattr(self, f.name), hints[f.name], f.metadata)
+            object.__setattr__(self, f.name, checked)
+        self._check()
+
+    def _check(self) -> None:
+        """Cross-field checks of a section (overridden where a section has them)."""
+
+    def to_dict(self) -> dict[str, Any]:
+        out: dict[str, Any] = {}
+        for f in dataclasses.fields(self):
+            v = getattr(self, f.name)
+            if isinstance(v, _Section):
+                out[f.name] = v.to_dict()
+            elif isinstance(v, tuple):
+                out[f.name] = [list(x) if isinstance(x, tuple) else x for x in v]
+            elif v is not None:
+                out[f.name] = v
+        return out
+
+
+@dataclass(frozen=True)
+class AreaConfig(_Section):
+    """The served area (SPEC.md section 2): x in [0, width_m], y in [0, height_m]."""
+
+    width_m: float = param(2000.0, lo=0.0, lo_open=True, hi=1e6, doc="extent along the highway (x), m")
+    height_m: float = param(1000.0, lo=0.0, lo_open=True, hi=1e6, doc="extent across the highway (y), m")
+
+
+@dataclass(frozen=True)
+class BaseStationConfig(_Section):
+    """Terrestrial base stations (SPEC.md section 2)."""
+
+    n_bs: int = param(15, lo=1, hi=1000, doc="number of BSs")
+    layout: str = param(
+        "random", choices=("random", "fixed", "seeded"),
+        doc="random: re-drawn at every reset; fixed: `positions_m`; seeded: drawn once from `layout_seed`",
+    )
+    positions_m: tuple[tuple[float, float], ...] = param((), doc="BS (x, y) coordinates for layout = 'fixed'")
+    layout_seed: int = param(0, lo=0, doc="seed of the layout drawn once for layout = 'seeded'")
+
+    def _check(self) -> None:
+        if self.layout == "fixed" and len(self.positions_m) != self.n_bs:
+            raise ConfigError("positions_m", list(self.positions_m), f"exactly n_bs = {self.n_bs} (x, y) pairs")
+
+
+@dataclass(frozen=True)
+class HighwayConfig(_Section):
+    """The straight aerial highway along +x (SPEC.md section 2); lane 0 is the leftmost (smallest y)."""
+
+    lanes_count: int = param(5, lo=1, hi=64, doc="number of lanes")
+    lane_width_m: float = param(4.0, lo=0.0, lo_open=True, hi=100.0, doc="lane width, m")
+    center_y_m: float = param(500.0, doc="y of the highway's centre line, m")
+    altitude_m: float = param(100.0, lo=0.0, lo_open=True, hi=300.0, doc="UAV altitude of every lane, m")
+    lane_altitudes_m: tuple[float, ...] = param(
+        (), lo=0.0, lo_open=True, hi=300.0, doc="one altitude per lane (a stacked 3D highway); empty: altitude_m"
+    )
+
+    def _check(self) -> None:
+        if self.lane_altitudes_m and len(self.lane_altitudes_m) != self.lanes_count:
+            raise ConfigError(
+                "lane_altitudes_m", list(self.lane_altitudes_m), f"empty or lanes_count = {self.lanes_count} values"
+            )
+
+    @property
+    def lane0_y_m(self) -> float:
+        """Centre of lane 0: lane k's centre is at ``center_y_m + (k - (lanes_count - 1) / 2) * lane_width_m``."""
+        return self.center_y_m - (self.lanes_count - 1) / 2 * self.lane_width_m
+
+    @property
+    def altitudes_m(self) -> tuple[float, ...]:
+        return self.lane_altitudes_m or (self.altitude_m,) * self.lanes_count
+
+
+@dataclass(frozen=True)
+class UavConfig(_Section):
+    """The UAVs: controlled agents and IDM/MOBIL background traffic (SPEC.md sections 2 and 5)."""
+
+    n_uavs: int = param(5, lo=1, hi=256, doc="controlled UAVs (the agents)")
+    n_background: int = param(0, lo=0, hi=256, doc="background UAVs flown by IDM/MOBIL")
+    length_m: float = param(5.0, lo=0.0, lo_open=True, hi=100.0, doc="body length (highway-env's vehicle box)")
+    width_m: float = param(2.0, lo=0.0, lo_open=True, hi=100.0, doc="body width")
+    target_speed: float = param(10.0, lo=0.0, lo_open=True, hi=100.0, doc="the experiment's target speed v, m/s")
+    target_speeds: tuple[float, ...] = param(
+        (5.0, 10.0, 15.0, 20.0), lo=0.0, hi=100.0, doc="DiscreteMetaAction target speeds; v_min, v_max = ends"
+    )
+    spawn_x_m: tuple[float, float] = param((300.0, 500.0), lo=0.0, doc="x range of the initial placement, m")
+
+    def _check(self) -> None:
+        if len(self.target_speeds) < 1 or list(self.target_speeds) != sorted(set(self.target_speeds)):
+            raise ConfigError("target_speeds", list(self.target_speeds), "a non-empty, strictly increasing list")
+        if not self.spawn_x_m[0] < self.spawn_x_m[1]:
+            raise ConfigError("spawn_x_m", list(self.spawn_x_m), "[lo, hi] with lo < hi")
+
+    @property
+    def v_min(self) -> float:
+        return self.target_speeds[0]
+
+    @property
+    def v_max(self) -> float:
+        return self.target_speeds[-1]
+
+
+@dataclass(frozen=True)
+class RadioConfig(_Section):
+    """The ground-to-air channel and link (SPEC.md section 3; 3GPP TR 36.777 Annex B, TR 38.901 antenna)."""
+
+    scenario: str = param("uma-av", choices=("uma-av", "umi-av", "rma-av"), doc="TR 36.777 aerial scenario")
+    fc_ghz: float = param(2.1, lo=0.5, hi=100.0, doc="carrier frequency, GHz")
+    h_bs_m: float = param(0.0, lo=0.0, hi=300.0, doc="BS antenna height (0: the paper; 25: TR 36.777 UMa)")
+    tx_power_dbm: float = param(40.0, lo=-50.0, hi=80.0, doc="BS transmit power P_T (Eq. 8), dBm")
+    n_elements: int = param(8, lo=1, hi=256, doc="vertical ULA elements per sector (Eq. 4)")
+    tilt_deg: float = param(10.0, lo=-90.0, hi=90.0, doc="electrical down-tilt, degrees below the horizon")
+    bandwidth_hz: float = param(10e6, lo=0.0, lo_open=True, hi=1e10, doc="bandwidth W (Eq. 10), Hz")
+    pathloss: str = param("mean", choices=("mean", "excess"), doc="Eq. 7 mean path loss, or FSPL + excess")
+    los_mode: str = param("mean", choices=("mean", "random"), doc="mean: Eq. 7; random: LoS drawn per link/slot")
+    shadowing: bool = param(False, doc="log-normal shadow fading with TR 36.777's sigma")
+    noise: bool = param(False, doc="SINR with thermal noise instead of the paper's SIR")
+    noise_figure_db: float = param(9.0, lo=0.0, hi=30.0, doc="UAV receiver noise figure, dB")
+    eta_los_db: float = param(1.0, lo=0.0, hi=100.0, doc="excess loss in LoS for pathloss = 'excess', dB")
+    eta_nlos_db: float = param(20.0, lo=0.0, hi=100.0, doc="excess loss in NLoS for pathloss = 'excess', dB")
+
+    def radio_params(self) -> Any:
+        """The radio model's own parameter object (skylane.radio.RadioParams)."""
+        from skylane.radio import RadioParams
+
+        return RadioParams(**self.to_dict())
+
+
+@dataclass(frozen=True)
+class AssociationConfig(_Section):
+    """Candidates, weighted rate, quota and handover accounting (SPEC.md section 4)."""
+
+    n_rf: int = param(5, lo=1, hi=64, doc="candidate BSs per UAV (the tele action size)")
+    d_th_m: float = param(1000.0, lo=0.0, lo_open=True, doc="maximal BS-UAV distance d_th (3D), m")
+    gamma_th_db: float = param(-10.0, lo=-100.0, hi=100.0, doc="candidate SIR threshold gamma_th, dB")
+    quota: int = param(5, lo=1, hi=1000, doc="UAVs a BS serves at most (Q)")
+    ho_penalty: float = param(0.1, lo=0.0, hi=1.0, doc="mu of Eq. 12 for a handover")
+    ping_pong_slots: int = param(3, lo=1, hi=1000, doc="a handover back within this many slots is a ping-pong")
+
+
+@dataclass(frozen=True)
+class RewardConfig(_Section):
+    """Rewards, Eqs. 13-14 with SPEC.md section 6's normalisation."""
+
+    w1: float = param(0.3, lo=0.0, hi=1.0, doc="speed weight of r_tran")
+    w2: float = param(0.7, lo=0.0, hi=1.0, doc="collision weight of r_tran")
+    w3: float = param(1.0, lo=0.0, hi=1.0, doc="weight of r_tele")
+    sir_ref_db: float = param(5.0, lo=-50.0, hi=50.0, doc="SIR at which the normalised rate R~ reaches 1, dB")
+
+    def _check(self) -> None:
+        if self.w1 + self.w2 <= 0:
+            raise ConfigError("w2", self.w2, "w1 + w2 > 0")
+
+
+@dataclass(frozen=True)
+class EpisodeConfig(_Section):
+    """Slots and physics (SPEC.md section 1)."""
+
+    duration: int = param(40, lo=1, hi=100_000, doc="slots per episode (truncation)")
+    simulation_frequency: int = param(15, lo=1, hi=1000, doc="physics substeps per second")
+    policy_frequency: int = param(1, lo=1, hi=1000, doc="slots (policy steps) per second")
+
+    def _check(self) -> None:
+        if self.simulation_frequency % self.policy_frequency:
+            raise ConfigError(
+                "simulation_frequency", self.simulation_frequency,
+                f"a multiple of policy_frequency = {self.policy_frequency}",
+            )
+
+
+@dataclass(frozen=True)
+class ObservationConfig(_Section):
+    """Per-UAV observation (SPEC.md section 6)."""
+
+    vehicles_count: int = param(5, lo=1, hi=64, doc="kinematics rows V (self first, then nearest UAVs)")
+    x_range_m: float = param(100.0, lo=0.0, lo_open=True, doc="relative x mapped to [-1, 1] (highway-env: 5 v_max)")
+    v_range: float = param(40.0, lo=0.0, lo_open=True, doc="velocity mapped to [-1, 1] (highway-env: 2 v_max)")
+    sir_range_db: tuple[float, float] = param((-30.0, 30.0), doc="SIR mapped to [-1, 1], dB")
+
+    def _check(self) -> None:
+        if not self.sir_range_db[0] < self.sir_range_db[1]:
+            raise ConfigError("sir_range_db", list(self.sir_range_db), "[lo, hi] with lo < hi")
+
+
+@dataclass(frozen=True)
+class AgentConfig(_Section):
+    """Learner hyperparameters (SPEC.md section 7; the paper's Adam lr, gamma and batch, the rest documented)."""
+
+    algo: str = param("bddqn", choices=("bddqn", "bdqn", "ddqn"), doc="the learner")
+    lr: float = param(5e-4, lo=0.0, lo_open=True, hi=1.0, doc="Adam learning rate")
+    gamma: float = param(0.8, lo=0.0, hi=1.0, doc="discount factor")
+    batch_size: int = param(32, lo=1, hi=65536, doc="minibatch size")
+    buffer_size: int = param(50_000, lo=1, hi=100_000_000, doc="replay capacity, transitions")
+    learning_starts: int = param(1_000, lo=0, doc="transitions stored before the first update")
+    updates_per_step: float = param(1.0, lo=0.0, hi=64.0, doc="gradient steps per environment step (slot)")
+    eps_start: float = param(1.0, lo=0.0, hi=1.0, doc="initial epsilon")
+    eps_end: float = param(0.05, lo=0.0, hi=1.0, doc="final epsilon")
+    eps_fraction: float = param(0.3, lo=0.0, hi=1.0, doc="fraction of training over which epsilon decays")
+    target_update: int = param(500, lo=1, doc="gradient steps between hard target-network copies")
+    grad_clip: float = param(10.0, lo=0.0, lo_open=True, doc="gradient-norm clip")
+    hidden: tuple[int, ...] = param((256, 256), lo=1, hi=65536, doc="shared trunk widths")
+    value_hidden: int = param(128, lo=1, hi=65536, doc="state-value stream width")
+    advantage_hidden: int = param(128, lo=1, hi=65536, doc="per-branch advantage width")
+    dueling: str = param("max", choices=("max", "mean"), doc="aggregation: max (paper Eq. 15) or mean (BDQ paper)")
+    loss: str = param("mse", choices=("mse", "huber"), doc="per-branch TD loss")
+    branch_rewards: str = param("sum", choices=("sum", "split"), doc="sum: r_tran + r_tele; split: ablation")
+    n_envs: int = param(1, lo=1, hi=65536, doc="environment copies used for training")
+    prioritized: bool = param(False, doc="prioritised replay")
+    device: str = param("auto", choices=("auto", "cpu", "cuda"), doc="torch device")
+
+
+@dataclass(frozen=True)
+class SkylaneConfig(_Section):
+    """The whole scenario + learner configuration; ``SkylaneConfig()`` is SPEC.md's default scenario."""
+
+    seed: int = param(0, lo=0, doc="master seed")
+    area: AreaConfig = field(default_factory=AreaConfig)
+    bs: BaseStationConfig = field(default_factory=BaseStationConfig)
+    highway: HighwayConfig = field(default_factory=HighwayConfig)
+    uavs: UavConfig = field(default_factory=UavConfig)
+    radio: RadioConfig = field(default_factory=RadioConfig)
+    association: AssociationConfig = field(default_factory=AssociationConfig)
+    reward: RewardConfig = field(default_factory=RewardConfig)
+    episode: EpisodeConfig = field(default_factory=EpisodeConfig)
+    observation: ObservationConfig = field(default_factory=ObservationConfig)
+    agent: AgentConfig = field(default_factory=AgentConfig)
+
+    def _check(self) -> None:
+        from skylane.radio import altitude_range
+
+        lo, hi = altitude_range(self.radio.scenario)
+        name = "highway.lane_altitudes_m" if self.highway.lane_altitudes_m else "highway.altitude_m"
+        for h in self.highway.altitudes_m:
+            if not lo < h <= hi:
+                raise ConfigError(
+                    name, h, f"({lo}, {hi}] m, the UAV height range of 3GPP TR 36.777 scenario '{self.radio.scenario}'"
+                )
+        for i, (x, y) in enumerate(self.bs.positions_m):
+            if not (0 <= x <= self.area.width_m and 0 <= y <= self.area.height_m):
+                raise ConfigError(
+                    f"bs.positions_m[{i}]", [x, y], f"inside the area [0, {self.area.width_m}] x [0, {self.area.height_m}]"
+                )
+        y_lo = self.highway.lane0_y_m
+        y_hi = y_lo + (self.highway.lanes_count - 1) * self.highway.lane_width_m
+        if not (0 <= y_lo and y_hi <= self.area.height_m):
+            raise ConfigError("highway.center_y_m", self.highway.center_y_m, "lanes inside the area's y extent")
+        if not 0 <= self.uavs.spawn_x_m[0] < self.uavs.spawn_x_m[1] <= self.area.width_m:
+            raise ConfigError("uavs.spawn_x_m", list(self.uavs.spawn_x_m), f"inside [0, {self.area.width_m}]")
+
+
+def from_dict(cls: type, data: Mapping[str, Any], prefix: str = "") -> Any:
+    """Build a config section from a (TOML) mapping: unknown keys and bad values raise ConfigError."""
+    if not isinstance(data, Mapping):
+        raise ConfigError(prefix or "<root>", data, "a table")
+    hints = typing.get_type_hints(cls)
+    names = {f.name for f in dataclasses.fields(cls)}
+    for key in data:
+        if key not in names:
+            raise ConfigError(f"{prefix}.{key}" if prefix else key, data[key], f"a known key of [{prefix or 'root'}]: "
+                              + ", ".join(sorted(names)))
+    kwargs = {}
+    for key, value in data.items():
+        path = f"{prefix}.{key}" if prefix else key
+        kwargs[key] = from_dict(hints[key], value, path) if dataclasses.is_dataclass(hints[key]) else value
+    try:
+        return cls(**kwargs)
+    except ConfigError as err:
+        raise err.under(prefix) from None
+
+
+def load_config(path: str | os.PathLike[str]) -> SkylaneConfig:
+    """Load and validate a TOML config file; missing keys take SPEC.md's defaults."""
+    path = Path(path)
+    try:
+        data = tomllib.loads(path.read_text())
+    except tomllib.TOMLDecodeError as err:
+        raise ConfigError(str(path), "<file>", f"valid TOML ({err})") from None
+    return from_dict(SkylaneConfig, data)
+
+
+def save_config(config: SkylaneConfig, path: str | os.PathLike[str]) -> Path:
+    """Write the resolved config as TOML, atomically (a crash never leaves half a file)."""
+    return atomic_write_text(Path(path), tomli_w.dumps(config.to_dict()))
+
+
+def with_overrides(config: SkylaneConfig, overrides: Mapping[str, Any]) -> SkylaneConfig:
+    """A copy of ``config`` with dotted-path overrides, e.g. ``{"bs.n_bs": 10, "agent.lr": 1e-3}``, validated."""
+    data = config.to_dict()
+    for dotted, value in overrides.items():
+        *parents, leaf = dotted.split(".")
+        node = data
+        for p in parents:
+            if not isinstance(node.get(p), dict):
+                raise ConfigError(dotted, value, "a path to a known config field")
+            node = node[p]
+        node[leaf] = list(value) if isinstance(value, tuple) else value
+    return from_dict(SkylaneConfig, data)
+
+
+def atomic_write_text(path: Path, text: str) -> Path:
+    """Write ``text`` to ``path`` via a temporary file in the same folder and os.replace."""
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
+    try:
+        with os.fdopen(fd, "w") as fh:
+            fh.write(text)
+        os.replace(tmp, path)
+    except BaseException:
+        Path(tmp).unlink(missing_ok=True)
+        raise
+    return path

@@ -1,0 +1,77 @@
+"""Speed of the environment: batched agent-steps/s, single-env agent-steps/s through PettingZoo, memory per env."""
+
+from __future__ import annotations
+
+import time
+import tracemalloc
+
+import numpy as np
+
+from skylane.config import SkylaneConfig
+
+
+def _random_actions(rng: np.random.Generator, mask: np.ndarray, n_rf: int) -> np.ndarray:
+    """Uniform meta-actions and uniform valid candidates (an index 0 where a UAV has none)."""
+    tele = mask[..., 5:]
+    u = np.where(tele, rng.random(tele.shape), -1.0)
+    return np.stack([rng.integers(0, 5, size=mask.shape[:2]), np.argmax(u, axis=-1)], axis=-1)
+
+
+def measure_batched(n_envs: int = 1024, slots: int = 200, config: SkylaneConfig | None = None) -> dict[str, float]:
+    """Agent-steps/s of the batched core with random actions, resets included (one thread)."""
+    from skylane.env.core import AerialHighwayCore
+
+    core = AerialHighwayCore(config, n_envs=n_envs)
+    rng = np.random.default_rng(0)
+    obs, mask = core.reset(seed=0)
+    for _ in range(3):  # compile and warm the caches
+        mask = core.step(_random_actions(rng, mask, core.n_rf)).mask
+    flying = 0
+    start = time.perf_counter()
+    for _ in range(slots):
+        res = core.step(_random_actions(rng, mask, core.n_rf))
+        mask = res.mask
+        flying += int(res.valid.sum())
+    wall = time.perf_counter() - start
+    return {
+        "batched_agent_steps_per_s": slots * n_envs * core.n_uavs / wall,
+        "batched_flying_agent_steps_per_s": flying / wall,
+    }
+
+
+def measure_single(slots: int = 4000, config: SkylaneConfig | None = None) -> dict[str, float]:
+    """Agent-steps/s of one env driven through the PettingZoo ParallelEnv view, resets included."""
+    from skylane.env.parallel import AerialHighwayParallelEnv
+
+    env = AerialHighwayParallelEnv(config)
+    rng = np.random.default_rng(0)
+    n_rf = env.core.n_rf
+    obs, infos = env.reset(seed=0)
+    steps = 0
+    start = time.perf_counter()
+    for _ in range(slots):
+        if not env.agents:
+            obs, infos = env.reset()
+        actions = {}
+        for agent in env.agents:
+            tele = np.flatnonzero(infos[agent]["action_mask"][5:])
+            actions[agent] = np.array([rng.integers(5), tele[rng.integers(len(tele))] if len(tele) else 0])
+        steps += len(actions)
+        obs, rewards, terms, truncs, infos = env.step(actions)
+    wall = time.perf_counter() - start
+    del n_rf
+    return {"single_agent_steps_per_s": steps / wall}
+
+
+def measure_memory(n_envs: int = 1024, config: SkylaneConfig | None = None) -> dict[str, float]:
+    """Peak Python-heap bytes of a reset batched core and one step, per env copy, in MB."""
+    from skylane.env.core import AerialHighwayCore
+
+    AerialHighwayCore(config, n_envs=1).reset(0)  # compile outside the measurement
+    tracemalloc.start()
+    core = AerialHighwayCore(config, n_envs=n_envs)
+    _, mask = core.reset(seed=0)
+    core.step(_random_actions(np.random.default_rng(0), mask, core.n_rf))
+    _, peak = tracemalloc.get_traced_memory()
+    tracemalloc.stop()
+    return {"memory_mb_per_env": peak / n_envs / 1e6}
