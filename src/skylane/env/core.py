@@ -168,7 +168,7 @@ class AerialHighwayCore:
             arrays = spawn_env(
                 self.traffic_params, rng, self.n_uavs, uav.n_background, x_range=uav.spawn_x_m, speed=uav.target_speed
             )
-            self.traffic.write_env(e, arrays)
+            self.traffic.write_env(e, arrays, self.traffic_params)
         self.serving[envs] = NO_BS
         self.alive[envs] = True
         self.slot[envs] = 0
@@ -228,6 +228,7 @@ class AerialHighwayCore:
         next_obs, next_mask = self._obs.copy(), self.action_mask()
         self.alive = flying & ~truncated
 
+        serving = self.serving.copy()  # before any reset below
         done = ~self.alive.any(axis=1)
         episodes: list[dict[str, Any]] = []
         obs, mask = next_obs, next_mask
@@ -239,7 +240,7 @@ class AerialHighwayCore:
             obs, mask = self._obs.copy(), self.action_mask()
         return StepResult(
             obs, mask, next_obs, next_mask, r_tran, r_tele, terminated, truncated, valid, done, episodes,
-            self.serving.copy(), handover,
+            serving, handover,
         )  # fmt: skip
 
     def _check_actions(self, actions: np.ndarray) -> np.ndarray:
@@ -354,7 +355,7 @@ class AerialHighwayCore:
         }
         return {
             "arrays": arrays,
-            "traffic": {k: v.copy() for k, v in vars(self.traffic).items()},
+            "traffic": {"f": self.traffic.f.copy(), "i": self.traffic.i.copy(), "b": self.traffic.b.copy()},
             "book": self.book.state(),
             "tally": {k: v.copy() for k, v in vars(self.tally).items()},
             "rngs": [rng.bit_generator.state for rng in self.rngs],
@@ -363,8 +364,8 @@ class AerialHighwayCore:
     def set_state(self, state: dict[str, Any]) -> None:
         for name, value in state["arrays"].items():
             setattr(self, name, np.array(value, dtype=getattr(self, name).dtype))
-        for name, value in state["traffic"].items():
-            setattr(self.traffic, name, np.array(value, dtype=getattr(self.traffic, name).dtype))
+        tr = state["traffic"]
+        self.traffic = TrafficState(np.array(tr["f"], np.float64), np.array(tr["i"], np.int64), np.array(tr["b"], bool))
         self.book.load_state(state["book"])
         for name, value in state["tally"].items():
             setattr(self.tally, name, np.array(value, dtype=np.float64))
