@@ -1,0 +1,143 @@
+"""The ``skylane train`` and ``skylane evaluate`` commands (typer; registered by skylane.cli).
+
+Options left out keep the value of ``--config`` (or SPEC.md's defaults); options given override it.
+"""
+
+from __future__ import annotations
+
+import json
+from enum import Enum
+from pathlib import Path
+from typing import Annotated, Any
+
+import typer
+
+__all__ = ["evaluate_command", "train_command"]
+
+
+class Algo(str, Enum):
+    bdqn = "bdqn"
+    bddqn = "bddqn"
+    ddqn = "ddqn"
+
+
+class Baseline(str, Enum):
+    sdb = "sdb"
+    max_sir = "max-sir"
+    a3 = "a3"
+    greedy_wr = "greedy-wr"
+    random = "random"
+
+
+class Device(str, Enum):
+    auto = "auto"
+    cpu = "cpu"
+    cuda = "cuda"
+
+
+def _fail(message: str) -> None:
+    typer.secho(message, fg=typer.colors.RED, err=True)
+    raise typer.Exit(2)
+
+
+def _scenario(config_file: Path | None, overrides: dict[str, Any]) -> Any:
+    """The config of ``config_file`` (or the defaults) with the options the user gave."""
+    from skylane.config import ConfigError, SkylaneConfig, load_config, with_overrides
+
+    try:
+        base = load_config(config_file) if config_file else SkylaneConfig()
+        return with_overrides(base, {k: v for k, v in overrides.items() if v is not None})
+    except (ConfigError, OSError) as err:
+        _fail(str(err))
+
+
+def train_command(
+    out: Annotated[Path, typer.Option(help="output folder (metrics.csv, config.toml, tb/, checkpoint.pt)")],
+    algo: Annotated[Algo | None, typer.Option(help="learner [default: bddqn, or the config's]")] = None,
+    episodes: Annotated[int, typer.Option(min=1, help="training episodes (in total, when resuming)")] = 2000,
+    seed: Annotated[int | None, typer.Option(min=0, help="master seed [default: 0, or the config's]")] = None,
+    target_speed: Annotated[float | None, typer.Option(help="target speed v, m/s [default: 10]")] = None,
+    n_bs: Annotated[int | None, typer.Option(help="number of base stations [default: 15]")] = None,
+    config: Annotated[Path | None, typer.Option(help="a skylane TOML config")] = None,
+    resume: Annotated[bool, typer.Option(help="continue the run in --out from its checkpoint")] = False,
+    device: Annotated[Device | None, typer.Option(help="torch device [default: auto]")] = None,
+    checkpoint_every: Annotated[int, typer.Option(min=1, help="episodes between checkpoints")] = 100,
+) -> None:
+    """Train BDQN, BDDQN or DDQN on the aerial highway (the paper's Algorithm 1)."""
+    from skylane.agents.checkpoint import CheckpointError
+    from skylane.agents.train import train
+
+    cfg = _scenario(
+        config,
+        {
+            "agent.algo": algo.value if algo else None,
+            "seed": seed,
+            "uavs.target_speed": target_speed,
+            "bs.n_bs": n_bs,
+            "agent.device": device.value if device else None,
+        },
+    )
+    try:
+        result = train(cfg, episodes, out, resume=resume, progress=True, checkpoint_every=checkpoint_every)
+    except (CheckpointError, FileExistsError, RuntimeError) as err:
+        _fail(str(err))
+    typer.echo(
+        f"{result.episodes} episodes, {result.updates} updates in {result.wall_s:.1f} s "
+        f"({result.steps_per_s:.0f} env steps/s): {result.metrics_csv}, {result.checkpoint}"
+    )
+
+
+def evaluate_command(
+    checkpoint: Annotated[Path | None, typer.Option(help="a training checkpoint (its greedy policy)")] = None,
+    policy: Annotated[Baseline | None, typer.Option(help="a rule-based baseline instead")] = None,
+    episodes: Annotated[int, typer.Option(min=1, help="evaluation episodes")] = 100,
+    seed: Annotated[int, typer.Option(min=0, help="evaluation seed (episodes never used in training)")] = 0,
+    as_json: Annotated[bool, typer.Option("--json", help="print one JSON object")] = False,
+    config: Annotated[
+        Path | None,
+        typer.Option(help="scenario TOML [default: the checkpoint's config, or SPEC.md's defaults]"),
+    ] = None,
+    target_speed: Annotated[float | None, typer.Option(help="override the target speed v, m/s")] = None,
+    n_bs: Annotated[int | None, typer.Option(help="override the number of base stations")] = None,
+) -> None:
+    """Evaluate a checkpoint's greedy policy or a baseline and print SPEC.md section 8's metrics."""
+    if (checkpoint is None) == (policy is None):
+        _fail("give exactly one of --checkpoint PATH or --policy NAME")
+    from skylane.agents.checkpoint import CheckpointError
+    from skylane.agents.evaluate import evaluate, load_policy
+
+    overrides = {"uavs.target_speed": target_speed, "bs.n_bs": n_bs}
+    if checkpoint is not None:
+        try:
+            agent = load_policy(checkpoint)
+        except CheckpointError as err:
+            _fail(str(err))
+        if config is None:
+            from skylane.config import with_overrides
+
+            cfg = with_overrides(agent.config, {k: v for k, v in overrides.items() if v is not None})
+        else:
+            cfg = _scenario(config, overrides)
+        name = f"{agent.config.agent.algo} ({checkpoint})"
+    else:
+        from skylane.baselines import make_policy
+
+        cfg = _scenario(config, overrides)
+        agent = make_policy(policy.value, cfg, seed=seed)
+        name = policy.value
+    try:
+        result = evaluate(cfg, agent, episodes, seed)
+    except ValueError as err:
+        _fail(str(err))
+    if as_json:
+        typer.echo(json.dumps(result.summary))
+        return
+    from rich.console import Console
+    from rich.table import Table
+
+    table = Table(title=f"{name}: {episodes} evaluation episodes, seed {seed}")
+    table.add_column("metric")
+    table.add_column("mean", justify="right")
+    for key, value in result.summary.items():
+        table.add_row(key, f"{value:.4g}" if isinstance(value, float) else str(value))
+    Console().print(table)

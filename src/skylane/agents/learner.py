@@ -1,0 +1,298 @@
+"""BDQN, BDDQN and DDQN in one small learner (SPEC.md section 7; the paper's Eqs. 15-16, Algorithm 1).
+
+Read top to bottom: the masked building blocks (argmax, dueling aggregation, per-branch gather), the target of
+Eq. 16 and the per-branch loss, then :class:`Learner`, whose :meth:`Learner.update` is sample -> target ->
+loss -> step on one screen.
+
+The three algorithms differ in two switches only:
+
+- the *action layout*: BDQN / BDDQN have two branches (5 transport meta-actions, n_rf candidate BSs); DDQN has
+  one branch over the 5 * n_rf joint actions, with the joint mask (a joint action is valid when both parts
+  are), so the branching code with D = 1 *is* dueling double DQN;
+- the *evaluation network* of the target: BDDQN and DDQN pick a' with the online net and evaluate it with a
+  target net (double Q-learning); BDQN does both with the online net and has no target net (the paper's
+  footnote to Eq. 16).
+"""
+
+from __future__ import annotations
+
+import copy
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+import torch
+import torch.nn.functional as F
+
+from skylane.agents.networks import BranchingDuelingNet
+from skylane.config import AgentConfig
+
+__all__ = [
+    "ActionLayout",
+    "Batch",
+    "Learner",
+    "branch_td_loss",
+    "branching_target",
+    "dueling_aggregate",
+    "gather_branches",
+    "masked_argmax",
+]
+
+Array = Any  # a numpy array or a torch tensor: the layout helpers below use only operations both support
+
+
+def masked_argmax(q: torch.Tensor, mask: torch.Tensor) -> torch.Tensor:
+    """Greedy sub-action of each row of ``q`` [B, n] among the entries where ``mask`` is True (ties: lowest
+    index).
+
+    A masked sub-action never wins, however large its value: it is set to -inf before the argmax.
+    """
+    return q.masked_fill(~mask, float("-inf")).argmax(dim=-1)
+
+
+def dueling_aggregate(
+    value: torch.Tensor, advantage: torch.Tensor, mask: torch.Tensor, mode: str = "max"
+) -> torch.Tensor:
+    """Paper Eq. 15 (dueling aggregation of one branch): Q_d(s, a) = V(s) + A_d(s, a) - max_{a'} A_d(s, a').
+
+    ``mode = "mean"`` subtracts the mean advantage instead (the BDQ paper's recommendation). Either baseline
+    runs over the *unmasked* sub-actions only, so an invalid BS's advantage never shifts the valid Q-values.
+    ``value`` [B, 1], ``advantage`` and ``mask`` [B, n] -> Q [B, n] (masked entries are finite but
+    meaningless).
+    """
+    if mode == "max":
+        baseline = advantage.masked_fill(~mask, float("-inf")).amax(dim=-1, keepdim=True)
+    elif mode == "mean":
+        weight = mask.to(advantage.dtype)
+        baseline = (advantage * weight).sum(dim=-1, keepdim=True) / weight.sum(dim=-1, keepdim=True)
+    else:
+        raise ValueError(f"dueling mode must be 'max' or 'mean', got {mode!r}")
+    return value + advantage - baseline
+
+
+def gather_branches(q: list[torch.Tensor], actions: torch.Tensor) -> torch.Tensor:
+    """Q_d(s, a_d) of each branch d at the sub-action ``actions[:, d]`` -> [B, D]."""
+    return torch.stack([q_d.gather(1, actions[:, d : d + 1]).squeeze(1) for d, q_d in enumerate(q)], dim=1)
+
+
+def branching_target(
+    rewards: torch.Tensor, terminated: torch.Tensor, next_q: torch.Tensor, gamma: float, split: bool = False
+) -> torch.Tensor:
+    """Paper Eq. 16 (the branching TD target): y = r + gamma (1 - terminated) (1/D) sum_d Q_d^-(s', a*_d).
+
+    ``next_q`` [B, D] holds Q_d^-(s', a*_d), the greedy next sub-action of each branch evaluated by the
+    evaluation net; ``terminated`` [B] is 1 for a collided UAV only: a time-limit truncation still bootstraps.
+    With ``split = False``, ``rewards`` [B] is r_tran + r_tele and every branch regresses on the same y
+    ([B, 1]). With ``split = True`` (the branch_rewards = "split" ablation), ``rewards`` [B, D] holds each
+    branch's own reward and each branch bootstraps from its own next value (the BDQ paper's independent-target
+    variant), since a branch that learns only r_tran estimates a transport return that must not mix with the
+    tele one.
+    """
+    not_done = 1.0 - terminated.to(next_q.dtype)
+    if split:
+        return rewards + gamma * not_done[:, None] * next_q
+    return (rewards + gamma * not_done * next_q.mean(dim=1))[:, None]
+
+
+def branch_td_loss(q_taken: torch.Tensor, target: torch.Tensor, kind: str = "mse") -> torch.Tensor:
+    """Per-branch TD loss averaged over branches: (1/D) sum_d mean_b l(y_b - Q_d(s_b, a_{d,b})).
+
+    ``kind`` "mse" (the paper; l(x) = x^2) or "huber" (l = Huber with delta 1). The mean over branches, not
+    the sum, keeps the loss scale independent of the number of branches (the BDQ paper).
+    """
+    target = target.expand_as(q_taken)
+    if kind == "mse":
+        per_element = F.mse_loss(q_taken, target, reduction="none")
+    elif kind == "huber":
+        per_element = F.smooth_l1_loss(q_taken, target, reduction="none", beta=1.0)
+    else:
+        raise ValueError(f"loss must be 'mse' or 'huber', got {kind!r}")
+    return per_element.mean(dim=0).mean()
+
+
+@dataclass(frozen=True)
+class ActionLayout:
+    """How one UAV's environment action (a_tran, a_tele) and its mask map onto the learner's branches.
+
+    ``action_dims`` = (5, n_rf), the environment's. Branching (BDQN / BDDQN): two branches, the action itself.
+    Joint (DDQN): one branch, joint index a_tran * n_rf + a_tele, valid when both parts are valid.
+    The helpers accept numpy arrays and torch tensors alike (acting uses numpy, learning uses torch).
+    """
+
+    action_dims: tuple[int, int]
+    joint: bool = False
+
+    @property
+    def branch_sizes(self) -> tuple[int, ...]:
+        n_tran, n_tele = self.action_dims
+        return (n_tran * n_tele,) if self.joint else (n_tran, n_tele)
+
+    def branch_masks(self, mask: Array) -> list[Array]:
+        """Env mask [N, n_tran + n_tele] -> one mask [N, n_d] per branch.
+
+        A branch with no valid sub-action at all (e.g. a UAV with no candidate BS) is treated as all-valid, so
+        its argmax and dueling baseline stay defined; whatever it picks, the core disconnects that UAV anyway.
+        """
+        n_tran, n_tele = self.action_dims
+        parts = [mask[:, :n_tran], mask[:, n_tran : n_tran + n_tele]]
+        parts = [m | ~(m.sum(-1) > 0)[:, None] for m in parts]
+        if self.joint:
+            return [(parts[0][:, :, None] & parts[1][:, None, :]).reshape(mask.shape[0], n_tran * n_tele)]
+        return parts
+
+    def to_branches(self, actions: Array) -> Array:
+        """Env actions [N, 2] -> branch sub-actions [N, D]."""
+        if self.joint:
+            return actions[:, :1] * self.action_dims[1] + actions[:, 1:2]
+        return actions
+
+    def to_env(self, branch_actions: Array) -> Array:
+        """Branch sub-actions [N, D] -> env actions [N, 2] (a_tran, a_tele)."""
+        if not self.joint:
+            return branch_actions
+        n_tele = self.action_dims[1]
+        joint = branch_actions[:, 0]
+        parts = [joint // n_tele, joint % n_tele]
+        if isinstance(joint, torch.Tensor):
+            return torch.stack(parts, dim=1)
+        return np.stack(parts, axis=1)
+
+
+@dataclass
+class Batch:
+    """A minibatch of per-UAV transitions as tensors (see :class:`skylane.agents.replay.ReplayBuffer`)."""
+
+    obs: torch.Tensor  # float32 [B, obs_dim]
+    mask: torch.Tensor  # bool [B, n_tran + n_tele], the mask the action was chosen under
+    actions: torch.Tensor  # int64 [B, 2] (a_tran, a_tele)
+    r_tran: torch.Tensor  # float32 [B]
+    r_tele: torch.Tensor  # float32 [B]
+    next_obs: torch.Tensor  # float32 [B, obs_dim]
+    next_mask: torch.Tensor  # bool [B, n_tran + n_tele]
+    terminated: torch.Tensor  # bool [B]: collided; no bootstrap
+    truncated: torch.Tensor  # bool [B]: time limit; kept for analysis, bootstraps like a flying UAV
+
+
+def _adam(params: Any, lr: float) -> torch.optim.Adam:
+    """Adam with the fused kernel where this torch has it for the device (one kernel for all parameters
+    instead of a dozen small ops per parameter); the plain implementation otherwise. Same update rule either
+    way."""
+    params = list(params)
+    try:
+        return torch.optim.Adam(params, lr=lr, fused=True)
+    except (RuntimeError, TypeError):
+        return torch.optim.Adam(params, lr=lr)
+
+
+class Learner:
+    """One shared Q-network for all UAVs (parameter sharing) and its update rule, for ``agent.algo`` in
+    {"bdqn", "bddqn", "ddqn"}.
+
+    ``obs_dim`` and ``action_dims`` = (5, n_rf) come from the environment core. ``seed`` fixes the weight
+    initialisation without touching torch's global generator (the learner draws no other torch randomness).
+    """
+
+    def __init__(
+        self,
+        agent: AgentConfig,
+        obs_dim: int,
+        action_dims: tuple[int, int],
+        device: str | torch.device = "cpu",
+        seed: int = 0,
+    ):
+        if agent.algo == "ddqn" and agent.branch_rewards == "split":
+            raise ValueError(
+                "agent.branch_rewards = 'split' needs a branching learner (bdqn or bddqn), not ddqn"
+            )
+        self.agent = agent
+        self.device = torch.device(device)
+        self.layout = ActionLayout((int(action_dims[0]), int(action_dims[1])), joint=agent.algo == "ddqn")
+        with torch.random.fork_rng(devices=[]):
+            torch.manual_seed(seed)
+            net = BranchingDuelingNet(
+                obs_dim, self.layout.branch_sizes, agent.hidden, agent.value_hidden, agent.advantage_hidden
+            )
+        self.online = net.to(self.device)
+        # BDQN has no target network (the paper's footnote to Eq. 16): the online net also evaluates a'.
+        self.target: BranchingDuelingNet | None = None
+        if agent.algo != "bdqn":
+            self.target = copy.deepcopy(self.online).requires_grad_(False)
+        self.optimizer = _adam(self.online.parameters(), agent.lr)
+        self.updates = 0
+
+    def q_values(
+        self, net: BranchingDuelingNet, obs: torch.Tensor, masks: list[torch.Tensor]
+    ) -> list[torch.Tensor]:
+        """Masked dueling Q-values of every branch (Eq. 15 per branch)."""
+        value, advantages = net(obs)
+        mode = self.agent.dueling
+        return [dueling_aggregate(value, a, m, mode) for a, m in zip(advantages, masks, strict=True)]
+
+    @torch.no_grad()
+    def greedy(self, obs: torch.Tensor, mask: torch.Tensor) -> torch.Tensor:
+        """Greedy branch sub-actions [N, D] of the online net for ``obs`` [N, obs_dim], env ``mask`` [N,
+        M]."""
+        masks = self.layout.branch_masks(mask)
+        q = self.q_values(self.online, obs, masks)
+        return torch.stack([masked_argmax(q_d, m) for q_d, m in zip(q, masks, strict=True)], dim=1)
+
+    def td_target(self, batch: Batch) -> torch.Tensor:
+        """Eq. 16 for a batch: a* by the online net, Q^-(s', a*) by the target net (BDQN: the online net)."""
+        with torch.no_grad():
+            next_masks = self.layout.branch_masks(batch.next_mask)
+            next_online = self.q_values(self.online, batch.next_obs, next_masks)
+            next_actions = torch.stack(
+                [masked_argmax(q, m) for q, m in zip(next_online, next_masks, strict=True)], dim=1
+            )
+            evaluator = (
+                next_online if self.target is None else self.q_values(self.target, batch.next_obs, next_masks)
+            )
+            next_q = gather_branches(evaluator, next_actions)
+            split = self.agent.branch_rewards == "split"
+            rewards = (
+                torch.stack([batch.r_tran, batch.r_tele], dim=1) if split else batch.r_tran + batch.r_tele
+            )
+            return branching_target(rewards, batch.terminated, next_q, self.agent.gamma, split)
+
+    def loss(self, batch: Batch) -> torch.Tensor:
+        """The per-branch TD loss of a batch, averaged over branches (differentiable w.r.t. the online
+        net)."""
+        target = self.td_target(batch)
+        q = self.q_values(self.online, batch.obs, self.layout.branch_masks(batch.mask))
+        q_taken = gather_branches(q, self.layout.to_branches(batch.actions))
+        return branch_td_loss(q_taken, target, self.agent.loss)
+
+    def update(self, batch: Batch) -> torch.Tensor:
+        """One gradient step (Adam, grad-norm clip); a hard target copy every ``agent.target_update`` steps.
+
+        Returns the TD loss as a detached 0-d tensor (no host sync per step on a GPU; read it when logging).
+        """
+        loss = self.loss(batch)
+        self.optimizer.zero_grad(set_to_none=True)
+        loss.backward()
+        torch.nn.utils.clip_grad_norm_(self.online.parameters(), self.agent.grad_clip)
+        self.optimizer.step()
+        self.updates += 1
+        if self.target is not None and self.updates % self.agent.target_update == 0:
+            self.target.load_state_dict(self.online.state_dict())
+        return loss.detach()
+
+    def state_dict(self) -> dict[str, Any]:
+        """Weights, optimizer state and update counter: tensors and plain containers only."""
+        return {
+            "online": self.online.state_dict(),
+            "target": None if self.target is None else self.target.state_dict(),
+            "optimizer": self.optimizer.state_dict(),
+            "updates": self.updates,
+        }
+
+    def load_state_dict(self, state: dict[str, Any]) -> None:
+        self.online.load_state_dict(state["online"])
+        if (state["target"] is None) != (self.target is None):
+            raise ValueError(
+                "checkpoint and learner disagree on having a target network (bdqn vs bddqn/ddqn)"
+            )
+        if self.target is not None:
+            self.target.load_state_dict(state["target"])
+        self.optimizer.load_state_dict(state["optimizer"])
+        self.updates = int(state["updates"])

@@ -1,0 +1,130 @@
+"""The Q-network of skylane's agents (SPEC.md section 7): a shared trunk, a state-value stream, and one
+advantage branch per action dimension, after the action-branching architecture of Tavakoli et al. 2018
+("Action Branching Architectures for Deep Reinforcement Learning", the BDQ paper) as used by the paper (its
+Fig. 2, Section IV-C).
+
+One class covers every learner: BDQN / BDDQN use two branches of unequal sizes (5 transport meta-actions, n_rf
+candidate BSs); the DDQN baseline is the same network with a single branch over the 5 * n_rf joint actions,
+i.e. a plain dueling network (Wang et al. 2016). The network returns the raw streams; the dueling aggregation
+needs the action mask and lives in :mod:`skylane.agents.learner`.
+"""
+
+from __future__ import annotations
+
+import itertools
+import math
+from collections.abc import Sequence
+
+import torch
+from torch import nn
+
+__all__ = ["BranchingDuelingNet", "Dense", "scale_gradient"]
+
+
+class _ScaleGradient(torch.autograd.Function):
+    """Identity forward, gradient multiplied by ``scale`` backward."""
+
+    @staticmethod
+    def forward(ctx, x: torch.Tensor, scale: float) -> torch.Tensor:  # type: ignore[override]
+        ctx.scale = scale
+        return x.view_as(x)
+
+    @staticmethod
+    def backward(ctx, grad: torch.Tensor) -> tuple[torch.Tensor, None]:  # type: ignore[override]
+        return grad * ctx.scale, None
+
+
+def scale_gradient(x: torch.Tensor, scale: float) -> torch.Tensor:
+    """``x`` unchanged, but the gradient flowing back through it is multiplied by ``scale``."""
+    return _ScaleGradient.apply(x, scale)
+
+
+def _linear_init_(weight: torch.Tensor, bias: torch.Tensor, fan_in: int) -> None:
+    """nn.Linear's default initialisation: weight and bias uniform in +-1/sqrt(fan_in)."""
+    bound = 1.0 / math.sqrt(fan_in)
+    nn.init.uniform_(weight, -bound, bound)
+    nn.init.uniform_(bias, -bound, bound)
+
+
+class Dense(nn.Module):
+    """An affine layer y = x W + b, initialised like nn.Linear.
+
+    The weight is stored as [in, out] rather than nn.Linear's [out, in]: with batch 32 on one CPU core, MKL
+    runs this layout's GEMM about 1.7x faster (measured), and the learner is GEMM-bound at the paper's sizes.
+    """
+
+    def __init__(self, n_in: int, n_out: int):
+        super().__init__()
+        self.weight = nn.Parameter(torch.empty(n_in, n_out))
+        self.bias = nn.Parameter(torch.empty(n_out))
+        _linear_init_(self.weight, self.bias, n_in)
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        return torch.addmm(self.bias, x, self.weight)
+
+
+class BranchingDuelingNet(nn.Module):
+    """Shared trunk -> (state value V(s), one advantage vector A_d(s, .) per branch).
+
+    The paper's network: trunk 2 x 256 ReLU, a 128-unit value stream, one 128-unit advantage branch per action
+    dimension, linear outputs. Branch sizes may differ (5 and n_rf), which is why skylane has its own network.
+    The gradient entering the trunk from the D + 1 streams is rescaled by 1 / (D + 1), as the BDQ paper does,
+    so that adding branches does not inflate the trunk's effective learning rate.
+
+    The D + 1 streams are computed together: their hidden layers as one wide layer, their output layers as one
+    block-diagonal layer (off-block weights masked to zero, so they neither carry signal nor receive
+    gradient). That is exactly D + 1 separate two-layer MLPs, initialised like them, in 2 GEMMs instead of 2
+    (D + 1).
+    """
+
+    def __init__(
+        self,
+        obs_dim: int,
+        branch_sizes: Sequence[int],
+        hidden: Sequence[int] = (256, 256),
+        value_hidden: int = 128,
+        advantage_hidden: int = 128,
+    ):
+        super().__init__()
+        if obs_dim < 1 or not branch_sizes or min(branch_sizes) < 1 or not hidden:
+            raise ValueError(
+                "need obs_dim >= 1, branch sizes >= 1 and a trunk, "
+                f"got {obs_dim}, {tuple(branch_sizes)}, {tuple(hidden)}"
+            )
+        self.obs_dim = int(obs_dim)
+        self.branch_sizes = tuple(int(n) for n in branch_sizes)
+        widths = [self.obs_dim, *(int(h) for h in hidden)]
+        layers: list[nn.Module] = []
+        for n_in, n_out in itertools.pairwise(widths):
+            layers += [Dense(n_in, n_out), nn.ReLU()]
+        self.trunk = nn.Sequential(*layers)
+        self.trunk_grad_scale = 1.0 / (len(self.branch_sizes) + 1)
+
+        stream_in = [int(value_hidden)] + [int(advantage_hidden)] * len(self.branch_sizes)
+        stream_out = [1, *self.branch_sizes]
+        self.streams_hidden = Dense(widths[-1], sum(stream_in))
+        self.streams_out = Dense(sum(stream_in), sum(stream_out))
+        block = torch.zeros(sum(stream_in), sum(stream_out))
+        with torch.no_grad():
+            r = c = 0
+            for n_in, n_out in zip(stream_in, stream_out, strict=True):
+                block[r : r + n_in, c : c + n_out] = 1.0
+                _linear_init_(
+                    self.streams_out.weight[r : r + n_in, c : c + n_out],
+                    self.streams_out.bias[c : c + n_out],
+                    n_in,
+                )
+                r, c = r + n_in, c + n_out
+            self.streams_out.weight.mul_(block)
+        self.register_buffer("block_mask", block, persistent=False)
+        self._splits = stream_out
+
+    def forward(self, obs: torch.Tensor) -> tuple[torch.Tensor, list[torch.Tensor]]:
+        """``obs`` [B, obs_dim] -> (V [B, 1], [A_d [B, n_d] for each branch d])."""
+        features = self.trunk(obs)
+        if features.requires_grad:
+            features = scale_gradient(features, self.trunk_grad_scale)
+        hidden = torch.relu(self.streams_hidden(features))
+        out = torch.addmm(self.streams_out.bias, hidden, self.streams_out.weight * self.block_mask)
+        value, *advantages = torch.split(out, self._splits, dim=1)
+        return value, advantages

@@ -1,0 +1,93 @@
+"""The shared replay buffer of per-UAV transitions (SPEC.md section 7: one buffer for all UAVs).
+
+A NumPy ring buffer with uniform sampling from its own seeded generator, as CleanRL / Stable-Baselines3 do.
+Each row is one live UAV's slot: obs, the action mask it acted under, (a_tran, a_tele), (r_tran, r_tele), the
+true successor obs and mask (before any auto-reset), terminated and truncated kept apart.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+import torch
+
+from skylane.agents.learner import Batch
+
+__all__ = ["ReplayBuffer"]
+
+_FIELDS = ("obs", "mask", "actions", "r_tran", "r_tele", "next_obs", "next_mask", "terminated", "truncated")
+
+
+class ReplayBuffer:
+    """Ring buffer of ``capacity`` transitions; ``add`` takes a batch of rows, ``sample`` draws uniformly with
+    replacement. ``seed`` seeds the sampling generator (or pass a ``numpy.random.Generator``)."""
+
+    def __init__(self, capacity: int, obs_dim: int, mask_dim: int, seed: int | np.random.Generator = 0):
+        if capacity < 1:
+            raise ValueError(f"replay capacity must be >= 1, got {capacity}")
+        self.capacity = int(capacity)
+        self.obs = np.zeros((capacity, obs_dim), np.float32)
+        self.mask = np.zeros((capacity, mask_dim), bool)
+        self.actions = np.zeros((capacity, 2), np.int64)
+        self.r_tran = np.zeros(capacity, np.float32)
+        self.r_tele = np.zeros(capacity, np.float32)
+        self.next_obs = np.zeros((capacity, obs_dim), np.float32)
+        self.next_mask = np.zeros((capacity, mask_dim), bool)
+        self.terminated = np.zeros(capacity, bool)
+        self.truncated = np.zeros(capacity, bool)
+        self.pos = 0  # next row to write
+        self.size = 0
+        self.rng = seed if isinstance(seed, np.random.Generator) else np.random.default_rng(seed)
+
+    def __len__(self) -> int:
+        return self.size
+
+    def add(
+        self,
+        obs: np.ndarray,
+        mask: np.ndarray,
+        actions: np.ndarray,
+        r_tran: np.ndarray,
+        r_tele: np.ndarray,
+        next_obs: np.ndarray,
+        next_mask: np.ndarray,
+        terminated: np.ndarray,
+        truncated: np.ndarray,
+    ) -> None:
+        """Append N transitions (each argument has leading dimension N), overwriting the oldest when full."""
+        values = (obs, mask, actions, r_tran, r_tele, next_obs, next_mask, terminated, truncated)
+        n = len(obs)
+        if n == 0:
+            return
+        if n > self.capacity:  # only the newest `capacity` rows would survive anyway
+            values = tuple(v[-self.capacity :] for v in values)
+            n = self.capacity
+        rows = (self.pos + np.arange(n)) % self.capacity
+        for name, value in zip(_FIELDS, values, strict=True):
+            getattr(self, name)[rows] = value
+        self.pos = int((self.pos + n) % self.capacity)
+        self.size = min(self.size + n, self.capacity)
+
+    def sample(self, batch_size: int, device: str | torch.device = "cpu") -> Batch:
+        """``batch_size`` transitions drawn uniformly (with replacement) from those stored, as tensors."""
+        if self.size == 0:
+            raise ValueError("cannot sample from an empty replay buffer")
+        idx = self.rng.integers(0, self.size, size=batch_size)
+        return Batch(*(torch.from_numpy(getattr(self, name)[idx]).to(device) for name in _FIELDS))
+
+    def state_dict(self) -> dict[str, Any]:
+        """The stored rows (as tensors, only the filled part), write position and sampler state."""
+        out: dict[str, Any] = {
+            name: torch.from_numpy(getattr(self, name)[: self.size].copy()) for name in _FIELDS
+        }
+        out.update(capacity=self.capacity, pos=self.pos, size=self.size, rng=self.rng.bit_generator.state)
+        return out
+
+    def load_state_dict(self, state: dict[str, Any]) -> None:
+        if int(state["capacity"]) != self.capacity:
+            raise ValueError(f"replay capacity {self.capacity} != checkpoint's {state['capacity']}")
+        self.size, self.pos = int(state["size"]), int(state["pos"])
+        for name in _FIELDS:
+            getattr(self, name)[: self.size] = state[name].numpy()
+        self.rng.bit_generator.state = state["rng"]

@@ -1,0 +1,436 @@
+"""Training of skylane's learners on the batched env core (SPEC.md section 7; the paper's Algorithm 1).
+
+One shared network acts for every UAV of every env copy (parameter sharing) and learns from one shared replay
+of per-UAV transitions. Per environment step (one slot of all ``agent.n_envs`` copies): act epsilon-greedily,
+step the core, store the live UAVs' transitions (with the true successor, before any auto-reset), then make
+``n_envs * updates_per_step`` gradient steps once ``learning_starts`` transitions are stored.
+
+Outputs in ``out_dir``: ``metrics.csv`` (one row per training episode: its index, the global step, epsilon and
+SPEC.md section 8's metrics), ``config.toml`` (the resolved config), ``tb/`` (TensorBoard, CleanRL-style tags)
+and ``checkpoint.pt``, rewritten atomically every ``checkpoint_every`` episodes and at the end. Resuming
+restores the weights, optimizer, replay, every generator (exploration, replay sampling, each env copy's), the
+env core's state and the counters, so on CPU a run interrupted at N episodes and resumed to 2N matches a
+straight 2N run bit for bit.
+
+Seeds: the env copies draw from ``SeedSequence(config.seed).spawn(n_envs)`` (the core's rule); the agent's two
+generators (exploration, replay sampling) from ``SeedSequence([config.seed, AGENT_STREAM]).spawn(2)``, which
+is independent of the env streams; the weights are initialised from ``torch.manual_seed(config.seed)`` in a
+forked torch generator (torch's global generator is left alone, and nothing else in training draws from
+torch).
+"""
+
+from __future__ import annotations
+
+import csv
+import io
+import time
+from collections import deque
+from collections.abc import Callable, Iterator
+from contextlib import contextmanager
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+
+from skylane.agents.checkpoint import (
+    CheckpointError,
+    architecture,
+    config_differences,
+    fingerprint,
+    from_safe,
+    load_checkpoint,
+    save_checkpoint,
+    to_safe,
+)
+from skylane.agents.exploration import epsilon_greedy, linear_epsilon
+from skylane.agents.learner import Learner
+from skylane.agents.replay import ReplayBuffer
+from skylane.config import SkylaneConfig, atomic_write_text, save_config
+
+__all__ = ["AGENT_STREAM", "TrainResult", "TrainingRun", "resolve_device", "train"]
+
+AGENT_STREAM = (
+    0x5C1A_A6E7  # SeedSequence entropy word that separates the agent's generators from the env copies'
+)
+CHECKPOINT_FILE, METRICS_FILE, CONFIG_FILE, TENSORBOARD_DIR = (
+    "checkpoint.pt",
+    "metrics.csv",
+    "config.toml",
+    "tb",
+)
+RECENT_EPISODES = 20  # the progress bar shows means over this many latest episodes
+LOSS_LOG_EVERY = 100  # gradient steps per losses/td_loss point
+
+CoreFactory = Callable[[SkylaneConfig, int], Any]
+
+
+def resolve_device(device: str) -> torch.device:
+    """``auto``: CUDA where a GPU is visible, else CPU; ``cuda`` without a GPU is an error."""
+    if device == "auto":
+        return torch.device("cuda" if torch.cuda.is_available() else "cpu")
+    if device == "cuda" and not torch.cuda.is_available():
+        raise RuntimeError(
+            "device 'cuda' was requested but torch sees no CUDA GPU (use --device auto or cpu)"
+        )
+    return torch.device(device)
+
+
+def _default_core(config: SkylaneConfig, n_envs: int) -> Any:
+    from skylane.env.core import AerialHighwayCore
+
+    return AerialHighwayCore(config, n_envs)
+
+
+def _resume_fingerprint(config: SkylaneConfig) -> dict[str, Any]:
+    """The config a resumed run must share with its checkpoint: everything but the device it runs on."""
+    data = config.to_dict()
+    data["agent"] = {k: v for k, v in data["agent"].items() if k != "device"}
+    return data
+
+
+class TrainingRun:
+    """Everything that determines a training run's future: env core, learner, replay, generators, counters.
+
+    ``planned_episodes`` sets the epsilon schedule: linear over the first ``eps_fraction`` of the run's
+    nominal ``planned_episodes * duration`` env-copy slots (SPEC.md section 7), then constant.
+    """
+
+    def __init__(
+        self,
+        config: SkylaneConfig,
+        planned_episodes: int,
+        device: str | torch.device = "cpu",
+        core_factory: CoreFactory | None = None,
+    ):
+        self.config = config
+        agent = config.agent
+        self.device = torch.device(device)
+        self.core = (core_factory or _default_core)(config, agent.n_envs)
+        self.learner = Learner(agent, self.core.obs_dim, self.core.action_dims, self.device, seed=config.seed)
+        self.layout = self.learner.layout
+        explore_seq, replay_seq = np.random.SeedSequence([config.seed, AGENT_STREAM]).spawn(2)
+        self.rng = np.random.default_rng(explore_seq)
+        mask_dim = sum(self.core.action_dims)
+        self.replay = ReplayBuffer(
+            agent.buffer_size, self.core.obs_dim, mask_dim, np.random.default_rng(replay_seq)
+        )
+        self.obs, self.mask = self.core.reset(config.seed)
+        self.planned_episodes = int(planned_episodes)
+        self.episodes = 0  # finished training episodes (over all env copies)
+        self.global_step = 0  # env-copy slots stepped
+        self.update_credit = 0.0  # gradient steps owed (updates_per_step may be fractional)
+
+    @property
+    def architecture(self) -> dict[str, Any]:
+        return architecture(self.config.agent, self.core.obs_dim, self.core.action_dims)
+
+    def epsilon(self) -> float:
+        agent = self.config.agent
+        horizon = self.planned_episodes * self.config.episode.duration
+        return linear_epsilon(self.global_step, horizon, agent.eps_start, agent.eps_end, agent.eps_fraction)
+
+    def act(self, epsilon: float) -> np.ndarray:
+        """Epsilon-greedy env actions [E, U, 2] for the current observations (one coin per branch per UAV)."""
+        n_envs, n_uavs = self.obs.shape[:2]
+        flat_obs = self.obs.reshape(n_envs * n_uavs, -1)
+        flat_mask = self.mask.reshape(n_envs * n_uavs, -1)
+        masks = self.layout.branch_masks(flat_mask)
+        if epsilon < 1.0:
+            obs_t = torch.from_numpy(flat_obs).to(self.device)
+            greedy = self.learner.greedy(obs_t, torch.from_numpy(flat_mask).to(self.device)).cpu().numpy()
+        else:  # every branch explores anyway; the coins below are drawn all the same
+            greedy = np.zeros((len(flat_obs), len(masks)), dtype=np.int64)
+        branch_actions = epsilon_greedy(greedy, masks, epsilon, self.rng)
+        return self.layout.to_env(branch_actions).reshape(n_envs, n_uavs, 2)
+
+    def step(self) -> tuple[list[dict[str, Any]], list[torch.Tensor]]:
+        """One env step plus the gradient steps it pays for -> (rows of the episodes that ended, TD
+        losses)."""
+        agent = self.config.agent
+        epsilon = self.epsilon()
+        actions = self.act(epsilon)
+        res = self.core.step(actions)
+
+        live = res.valid.reshape(-1)
+        n_envs = self.obs.shape[0]
+
+        def per_uav(x: np.ndarray) -> np.ndarray:
+            return x.reshape(-1, *x.shape[2:])[live]
+
+        self.replay.add(
+            per_uav(self.obs), per_uav(self.mask), per_uav(actions), per_uav(res.r_tran), per_uav(res.r_tele),
+            per_uav(res.next_obs), per_uav(res.next_mask), per_uav(res.terminated), per_uav(res.truncated),
+        )  # fmt: skip
+        self.obs, self.mask = res.obs, res.mask
+        self.global_step += n_envs
+
+        losses: list[torch.Tensor] = []
+        if len(self.replay) >= max(agent.learning_starts, agent.batch_size):
+            self.update_credit += n_envs * agent.updates_per_step
+            while self.update_credit >= 1.0:
+                losses.append(self.learner.update(self.replay.sample(agent.batch_size, self.device)))
+                self.update_credit -= 1.0
+
+        rows = []
+        for metrics in res.episodes:
+            self.episodes += 1
+            rows.append(
+                {"episode": self.episodes, "global_step": self.global_step, "epsilon": epsilon, **metrics}
+            )
+        return rows, losses
+
+    def state_dict(self) -> dict[str, Any]:
+        """The whole run as weights_only-safe data (see skylane.agents.checkpoint)."""
+        arch = self.architecture
+        return {
+            "architecture": arch,
+            "architecture_fingerprint": fingerprint(arch),
+            "config": self.config.to_dict(),
+            "config_fingerprint": fingerprint(_resume_fingerprint(self.config)),
+            "learner": self.learner.state_dict(),
+            "replay": self.replay.state_dict(),
+            "explore_rng": self.rng.bit_generator.state,
+            "core": to_safe(self.core.get_state()),
+            "obs": torch.from_numpy(self.obs.copy()),
+            "mask": torch.from_numpy(self.mask.copy()),
+            "counters": {
+                "episodes": self.episodes,
+                "global_step": self.global_step,
+                "update_credit": self.update_credit,
+                "planned_episodes": self.planned_episodes,
+            },
+        }
+
+    def load_state_dict(self, state: dict[str, Any]) -> None:
+        """Continue from a checkpoint of the same architecture and config (else CheckpointError)."""
+        if state["architecture_fingerprint"] != fingerprint(self.architecture):
+            raise CheckpointError(
+                f"the checkpoint's network ({state['architecture']}) is not this run's ({self.architecture})"
+            )
+        if state["config_fingerprint"] != fingerprint(_resume_fingerprint(self.config)):
+            stored = state["config"]
+            stored["agent"] = {k: v for k, v in stored["agent"].items() if k != "device"}
+            diffs = config_differences(stored, _resume_fingerprint(self.config))
+            raise CheckpointError("the checkpoint was trained under another config: " + "; ".join(diffs))
+        self.learner.load_state_dict(state["learner"])
+        self.replay.load_state_dict(state["replay"])
+        self.rng.bit_generator.state = state["explore_rng"]
+        self.core.set_state(from_safe(state["core"]))
+        self.obs, self.mask = state["obs"].numpy().copy(), state["mask"].numpy().copy()
+        counters = state["counters"]
+        self.episodes, self.global_step = int(counters["episodes"]), int(counters["global_step"])
+        self.update_credit = float(counters["update_credit"])
+        self.planned_episodes = int(counters["planned_episodes"])
+
+
+@dataclass(frozen=True)
+class TrainResult:
+    """Where a training run's outputs are and how far it got."""
+
+    out_dir: Path
+    metrics_csv: Path
+    checkpoint: Path
+    config_path: Path
+    tensorboard_dir: Path
+    episodes: int  # finished training episodes in total (over every call that resumed this run)
+    global_step: int  # env-copy slots stepped in total
+    updates: int  # gradient steps in total
+    wall_s: float  # wall time of this call
+    steps_per_s: float  # env-copy slots per second in this call
+
+
+class _MetricsCsv:
+    """The per-episode metrics table. On resume it keeps exactly the rows the checkpoint has seen (later rows
+    were written after the last checkpoint, and the resumed run writes them again)."""
+
+    def __init__(self, path: Path, keep_rows: int):
+        self.path = path
+        self.fieldnames: list[str] | None = None
+        if keep_rows > 0 and path.is_file():
+            lines = path.read_text().splitlines(keepends=True)
+            if len(lines) < keep_rows + 1:
+                raise CheckpointError(
+                    f"{path} has {len(lines) - 1} rows but the checkpoint has seen {keep_rows}"
+                )
+            atomic_write_text(path, "".join(lines[: keep_rows + 1]))
+            self.fieldnames = next(csv.reader(io.StringIO(lines[0])))
+            self.file = path.open("a", newline="")
+        else:
+            self.file = path.open("w", newline="")
+        self.writer = None if self.fieldnames is None else csv.DictWriter(self.file, self.fieldnames)
+
+    def write(self, row: dict[str, Any]) -> None:
+        if self.writer is None:
+            self.fieldnames = list(row)
+            self.writer = csv.DictWriter(self.file, self.fieldnames)
+            self.writer.writeheader()
+        self.writer.writerow(row)
+
+    def flush(self) -> None:
+        self.file.flush()
+
+    def close(self) -> None:
+        self.file.close()
+
+
+@contextmanager
+def _cpu_settings() -> Iterator[None]:
+    """One intra-op thread and denormals flushed to zero while training, restored afterwards.
+
+    At the paper's sizes (batch 32) extra threads cost more in hand-offs than they save, and on a busy machine
+    they oversubscribe the cores (measured: 17x slower with 2 threads on 2 loaded cores). Adam's moment
+    estimates of weights whose gradient has gone to zero (dead ReLUs) decay into the denormal range, where x86
+    arithmetic is many times slower. torch has no getter for the denormal mode: it is restored to the default
+    (off).
+    """
+    threads = torch.get_num_threads()
+    torch.set_num_threads(1)
+    torch.set_flush_denormal(True)
+    try:
+        yield
+    finally:
+        torch.set_flush_denormal(False)
+        torch.set_num_threads(threads)
+
+
+def train(
+    config: SkylaneConfig,
+    episodes: int,
+    out_dir: str | Path,
+    resume: bool = False,
+    progress: bool = True,
+    checkpoint_every: int = 100,
+    *,
+    stop_after: int | None = None,
+    core_factory: CoreFactory | None = None,
+    tensorboard: bool = True,
+) -> TrainResult:
+    """Train ``config.agent.algo`` for ``episodes`` training episodes (in total), writing to ``out_dir``.
+
+    ``resume``: continue the run in ``out_dir`` from its checkpoint (a fresh start if there is none, so a
+    sweep can always pass it); the config must match the checkpoint's (the device may differ), and the epsilon
+    schedule stays the one the run started with. Without ``resume`` an existing run in ``out_dir`` is an
+    error. ``stop_after``: end this call once that many episodes are done in total, leaving a checkpoint (a
+    time-sliced run); the schedule still follows ``episodes``. ``core_factory(config, n_envs)`` replaces the
+    env core (tests).
+    """
+    if episodes < 1:
+        raise ValueError(f"episodes = {episodes} is invalid: allowed >= 1")
+    if checkpoint_every < 1:
+        raise ValueError(f"checkpoint_every = {checkpoint_every} is invalid: allowed >= 1")
+    out_dir = Path(out_dir)
+    paths = {name: out_dir / name for name in (CHECKPOINT_FILE, METRICS_FILE, CONFIG_FILE, TENSORBOARD_DIR)}
+    ckpt_path, csv_path = paths[CHECKPOINT_FILE], paths[METRICS_FILE]
+    if not resume and (ckpt_path.exists() or csv_path.exists()):
+        raise FileExistsError(
+            f"{out_dir} already holds a training run: resume it (--resume) or choose another --out"
+        )
+    out_dir.mkdir(parents=True, exist_ok=True)
+    start = time.perf_counter()
+    device = resolve_device(config.agent.device)
+
+    with _cpu_settings():
+        run = TrainingRun(config, episodes, device, core_factory)
+        if resume and ckpt_path.exists():
+            run.load_state_dict(load_checkpoint(ckpt_path, map_location=device))
+        save_config(config, paths[CONFIG_FILE])
+        first_step, first_episode = run.global_step, run.episodes
+        target = episodes if stop_after is None else min(episodes, stop_after)
+        if run.episodes < target:
+            _loop(run, target, episodes, paths, checkpoint_every, progress, tensorboard)
+
+    wall = time.perf_counter() - start
+    return TrainResult(
+        out_dir=out_dir,
+        metrics_csv=csv_path,
+        checkpoint=ckpt_path,
+        config_path=paths[CONFIG_FILE],
+        tensorboard_dir=paths[TENSORBOARD_DIR],
+        episodes=run.episodes,
+        global_step=run.global_step,
+        updates=run.learner.updates,
+        wall_s=wall,
+        steps_per_s=(run.global_step - first_step) / wall if run.episodes > first_episode else 0.0,
+    )
+
+
+def _loop(
+    run: TrainingRun,
+    target: int,
+    episodes: int,
+    paths: dict[str, Path],
+    checkpoint_every: int,
+    progress: bool,
+    tensorboard: bool,
+) -> None:
+    """Step ``run`` until ``target`` episodes, logging every episode and checkpointing every
+    ``checkpoint_every``."""
+    from tqdm.auto import tqdm
+
+    writer = None
+    if tensorboard:
+        from torch.utils.tensorboard import SummaryWriter
+
+        # purge_step drops TensorBoard points logged after the checkpoint by an interrupted earlier call
+        writer = SummaryWriter(str(paths[TENSORBOARD_DIR]), purge_step=run.global_step or None)
+    table = _MetricsCsv(paths[METRICS_FILE], run.episodes)
+    recent: deque[dict[str, Any]] = deque(maxlen=RECENT_EPISODES)
+    pending: list[torch.Tensor] = []
+    saved_at = run.episodes
+    start, first_step = time.perf_counter(), run.global_step
+    bar = tqdm(
+        total=episodes, initial=run.episodes, unit="ep", desc=run.config.agent.algo, disable=not progress
+    )
+
+    def log_losses() -> None:
+        if writer is not None and pending:
+            writer.add_scalar("losses/td_loss", torch.stack(pending).mean().item(), run.global_step)
+        pending.clear()
+
+    def checkpoint() -> None:
+        log_losses()
+        table.flush()
+        if writer is not None:
+            writer.flush()
+        save_checkpoint(run.state_dict(), paths[CHECKPOINT_FILE])
+
+    try:
+        while run.episodes < target:
+            rows, losses = run.step()
+            pending += losses
+            if len(pending) >= LOSS_LOG_EVERY:
+                log_losses()
+            if not rows:
+                continue
+            sps = (run.global_step - first_step) / max(time.perf_counter() - start, 1e-9)
+            for row in rows:
+                table.write(row)
+                recent.append(row)
+                if writer is not None:
+                    step = row["global_step"]
+                    writer.add_scalar("charts/transport_return", row["transport_return"], step)
+                    writer.add_scalar("charts/comm_return", row["comm_return"], step)
+                    writer.add_scalar("charts/ho_rate", row["ho_rate"], step)
+                    writer.add_scalar("charts/epsilon", row["epsilon"], step)
+                    writer.add_scalar("charts/SPS", sps, step)
+            bar.update(len(rows))
+            bar.set_postfix(
+                tran=f"{np.mean([r['transport_return'] for r in recent]):.2f}",
+                comm=f"{np.mean([r['comm_return'] for r in recent]):.2f}",
+                ho=f"{np.mean([r['ho_rate'] for r in recent]):.3f}",
+                sps=f"{sps:.0f}",
+                eps=f"{rows[-1]['epsilon']:.2f}",
+                refresh=False,
+            )
+            if run.episodes // checkpoint_every > saved_at // checkpoint_every:
+                checkpoint()
+                saved_at = run.episodes
+        if saved_at != run.episodes:
+            checkpoint()
+    finally:
+        bar.close()
+        table.close()
+        if writer is not None:
+            writer.close()

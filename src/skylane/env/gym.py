@@ -1,0 +1,260 @@
+"""Gymnasium views over the batched core: a centralised single-agent env and a native batched VectorEnv.
+
+Both see the whole swarm as one agent, the form Stable-Baselines3 and most single-agent libraries take as-is:
+
+- observation: every UAV's observation vector stacked and flattened, Box [U * obs_dim] float32 (UAV k's vector
+  is ``obs[k * obs_dim:(k + 1) * obs_dim]``); a UAV that is done (collided) observes zeros;
+- action: MultiDiscrete([5, n_rf] * U), UAV k's (meta-action, candidate index) at positions 2k, 2k + 1; an
+  action of shape [U, 2] is accepted too; the actions of UAVs that are done are ignored;
+- reward: the mean over the UAVs flying during the step of r_tran + r_tele (Eqs. 13-14), so it stays in [0, 2]
+  whatever the number of UAVs and however many have collided;
+- terminated when every UAV has collided; truncated at the time limit (``episode.duration`` slots) when at
+  least one UAV is still flying; truncation is not termination;
+- info: per-UAV arrays ``r_tran``, ``r_tele``, ``serving_bs``, ``handover``, ``terminated``, ``truncated``,
+  ``alive`` (flying during the step), ``action_mask`` (int8 [U, 5 + n_rf] of the returned observation) and, at
+  the episode's end, ``episode`` (SPEC.md section 8 metrics).
+
+Registered on ``import skylane`` as ``skylane/AerialHighway-v0``; ``gymnasium.make_vec(..., num_envs=N,
+vectorization_mode="vector_entry_point")`` gives :class:`AerialHighwayVectorEnv`, one core with N env copies.
+"""
+
+from __future__ import annotations
+
+import os
+from typing import Any, ClassVar
+
+import gymnasium
+import numpy as np
+from gymnasium.vector import AutoresetMode, VectorEnv
+from gymnasium.vector.utils import batch_space
+
+from skylane.config import SkylaneConfig
+from skylane.env.core import METRIC_KEYS, StepResult
+from skylane.env.parallel import ViewCore, check_actions, resolve_config
+
+__all__ = ["ENV_ID", "AerialHighwayEnv", "AerialHighwayVectorEnv"]
+
+ENV_ID = "skylane/AerialHighway-v0"
+RENDER_FPS = 4
+
+
+def _spaces(core: ViewCore) -> tuple[gymnasium.spaces.Box, gymnasium.spaces.MultiDiscrete]:
+    """The single-agent (centralised) observation and action spaces of ``core``."""
+    U = core.n_uavs
+    obs = gymnasium.spaces.Box(np.tile(core.obs_low, U), np.tile(core.obs_high, U), dtype=np.float32)
+    return obs, gymnasium.spaces.MultiDiscrete(list(core.action_dims) * U)
+
+
+def _as_batch(actions: Any, core: ViewCore) -> np.ndarray:
+    """Centralised actions, flat [E, 2U] or [E, U, 2], as the core's [E, U, 2] (ranges are checked later)."""
+    a = np.asarray(actions)
+    E, U = core.n_envs, core.n_uavs
+    if a.shape not in ((E, 2 * U), (E, U, 2)):
+        lead = () if E == 1 else (E,)
+        raise ValueError(
+            f"actions have shape {a.shape[1:] if E == 1 else a.shape}: expected {(*lead, 2 * U)} "
+            f"(UAV k's meta-action and candidate index at 2k, 2k + 1) or {(*lead, U, 2)}"
+        )
+    return a.reshape(E, U, 2)
+
+
+def _mean_reward(res: StepResult) -> np.ndarray:
+    """[E] float: the mean of r_tran + r_tele over the UAVs flying during the step (0 if none was)."""
+    total = ((res.r_tran + res.r_tele) * res.valid).sum(axis=1)
+    return total / np.maximum(res.valid.sum(axis=1), 1)
+
+
+def _episode_ends(res: StepResult) -> tuple[np.ndarray, np.ndarray]:
+    """[E] terminated (all UAVs collided) and truncated (time limit, a UAV still flying) per env copy."""
+    truncated = res.episode_done & res.truncated.any(axis=1)
+    return res.episode_done & ~truncated, truncated
+
+
+def _uav_info(res: StepResult) -> dict[str, np.ndarray]:
+    """Per-UAV arrays of a step, leading dimension E."""
+    return {
+        "r_tran": res.r_tran,
+        "r_tele": res.r_tele,
+        "serving_bs": res.serving,
+        "handover": res.handover,
+        "terminated": res.terminated,
+        "truncated": res.truncated,
+        "alive": res.valid,
+    }
+
+
+class AerialHighwayEnv(gymnasium.Env):
+    """The centralised single-agent view of one env copy (see the module docstring); no autoreset."""
+
+    metadata: ClassVar[dict[str, Any]] = {"render_modes": ["rgb_array"], "render_fps": RENDER_FPS}
+
+    def __init__(
+        self,
+        config: SkylaneConfig | str | os.PathLike[str] | None = None,
+        render_mode: str | None = None,
+        **overrides: Any,
+    ):
+        if render_mode not in (None, *self.metadata["render_modes"]):
+            raise ValueError(f"render_mode {render_mode!r} is unknown: allowed None, 'rgb_array'")
+        self.config = resolve_config(config, **overrides)
+        self.core = ViewCore(self.config, n_envs=1, autoreset=False)
+        self.render_mode = render_mode
+        self.observation_space, self.action_space = _spaces(self.core)
+        self._done = True
+        self._handover = np.zeros(self.core.n_uavs, dtype=bool)
+        self._renderer = None
+
+    def reset(
+        self, *, seed: int | None = None, options: dict | None = None
+    ) -> tuple[np.ndarray, dict[str, Any]]:
+        """A new episode: ``seed`` reseeds the core; None continues its generator (config.seed at first)."""
+        super().reset(
+            seed=seed
+        )  # Gymnasium's np_random; the core keeps its own generator (SPEC.md section 1)
+        obs, mask = self.core.reset(seed) if seed is not None else self.core.new_episodes()
+        self._done = False
+        self._handover[:] = False
+        info = {"serving_bs": self.core.serving[0].copy(), "action_mask": mask[0].astype(np.int8)}
+        return obs[0].reshape(-1), info
+
+    def step(self, action: Any) -> tuple[np.ndarray, float, bool, bool, dict[str, Any]]:
+        if self._done:
+            raise RuntimeError("the episode is over (or never started): call reset()")
+        batch = _as_batch(np.asarray(action)[None], self.core)
+        res = self.core.step(check_actions(batch, self.core.alive, self.core.action_dims))
+        terminated, truncated = (bool(v[0]) for v in _episode_ends(res))
+        self._done = bool(res.episode_done[0])
+        self._handover = res.handover[0].copy()
+        info: dict[str, Any] = {k: v[0].copy() for k, v in _uav_info(res).items()}
+        info["action_mask"] = res.next_mask[0].astype(np.int8)
+        if res.episodes:
+            info["episode"] = dict(res.episodes[0])
+        return res.next_obs[0].reshape(-1), float(_mean_reward(res)[0]), terminated, truncated, info
+
+    def action_masks(self) -> np.ndarray:
+        """Flat bool mask [U * (5 + n_rf)] of the current observation (sb3-contrib MaskablePPO's hook)."""
+        return self.core.action_mask()[0].reshape(-1)
+
+    def render(self) -> np.ndarray | None:
+        """The paper's Fig. 1 top view of the current slot as an RGB array (render_mode "rgb_array")."""
+        if self.render_mode is None:
+            gymnasium.logger.warn(
+                "render() without a render_mode: create the env with render_mode='rgb_array'"
+            )
+            return None
+        if self._renderer is None:
+            from skylane.env.render import AerialHighwayRenderer
+
+            self._renderer = AerialHighwayRenderer(self.config)
+        return self._renderer.render(self.core, 0, handover=self._handover)
+
+    def close(self) -> None:
+        if self._renderer is not None:
+            self._renderer.close()
+            self._renderer = None
+
+
+class AerialHighwayVectorEnv(VectorEnv):
+    """N env copies of the centralised view in one batched core, with the core's same-step autoreset.
+
+    Gymnasium 1.x's ``AutoresetMode.SAME_STEP``: the observation of a copy whose episode ended is already the
+    first observation of its next episode; the true final observation is ``info["final_obs"][i]`` (an object
+    array, None where ``info["_final_obs"]`` is False) and ``info["final_info"]`` holds the final step's
+    ``action_mask`` and the episode's SPEC.md section 8 metrics (arrays [N], masked by ``_final_info``). The
+    per-step info arrays are those of :class:`AerialHighwayEnv` with a leading dimension N; ``action_mask``
+    belongs to the returned observation. ``reset(seed)`` seeds copy i from ``SeedSequence(seed).spawn(N)[i]``
+    (one int, not a list); without a seed the copies continue their generators.
+    """
+
+    metadata: ClassVar[dict[str, Any]] = {
+        "render_modes": ["rgb_array"],
+        "render_fps": RENDER_FPS,
+        "autoreset_mode": AutoresetMode.SAME_STEP,
+    }
+
+    def __init__(
+        self,
+        num_envs: int = 1,
+        config: SkylaneConfig | str | os.PathLike[str] | None = None,
+        render_mode: str | None = None,
+        **overrides: Any,
+    ):
+        if render_mode not in (None, *self.metadata["render_modes"]):
+            raise ValueError(f"render_mode {render_mode!r} is unknown: allowed None, 'rgb_array'")
+        self.config = resolve_config(config, **overrides)
+        self.core = ViewCore(self.config, n_envs=num_envs, autoreset=True)
+        self.num_envs = num_envs
+        self.render_mode = render_mode
+        self.single_observation_space, self.single_action_space = _spaces(self.core)
+        self.observation_space = batch_space(self.single_observation_space, num_envs)
+        self.action_space = batch_space(self.single_action_space, num_envs)
+        self._started = False
+        self._handover = np.zeros((num_envs, self.core.n_uavs), dtype=bool)
+        self._renderer = None
+
+    def reset(
+        self, *, seed: int | None = None, options: dict | None = None
+    ) -> tuple[np.ndarray, dict[str, Any]]:
+        if seed is not None and not isinstance(seed, (int, np.integer)):
+            raise ValueError(f"seed {seed!r} is invalid: one int seeds all {self.num_envs} env copies")
+        super().reset(seed=seed)
+        obs, mask = self.core.reset(seed) if seed is not None else self.core.new_episodes()
+        self._started = True
+        self._handover[:] = False
+        info = {"serving_bs": self.core.serving.copy(), "action_mask": mask.astype(np.int8)}
+        return obs.reshape(self.num_envs, -1), _with_masks(info, np.ones(self.num_envs, dtype=bool))
+
+    def step(self, actions: Any) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, dict[str, Any]]:
+        if not self._started:
+            raise RuntimeError("call reset() before step()")
+        batch = _as_batch(actions, self.core)
+        res = self.core.step(check_actions(batch, self.core.alive, self.core.action_dims))
+        terminated, truncated = _episode_ends(res)
+        self._handover = res.handover.copy()
+        everyone = np.ones(self.num_envs, dtype=bool)
+        info: dict[str, Any] = _with_masks(
+            {**_uav_info(res), "action_mask": res.mask.astype(np.int8)}, everyone
+        )
+        done = res.episode_done
+        if done.any():
+            final_obs = np.full(self.num_envs, None, dtype=object)
+            for e in np.flatnonzero(done):
+                final_obs[e] = res.next_obs[e].reshape(-1)
+            final_info: dict[str, Any] = {"action_mask": res.next_mask.astype(np.int8)}
+            for key in METRIC_KEYS:
+                values = np.zeros(self.num_envs)
+                for ep in res.episodes:
+                    values[ep["env"]] = ep[key]
+                final_info[key] = values
+            info.update(final_obs=final_obs, _final_obs=done.copy())
+            info.update(final_info=_with_masks(final_info, done), _final_info=done.copy())
+        obs = res.obs.reshape(self.num_envs, -1)
+        return obs, _mean_reward(res), terminated, truncated, info
+
+    def render(self) -> tuple[np.ndarray, ...] | None:
+        """One Fig. 1 top view per env copy (render_mode "rgb_array"); prefer a few copies when rendering."""
+        if self.render_mode is None:
+            gymnasium.logger.warn(
+                "render() without a render_mode: create the env with render_mode='rgb_array'"
+            )
+            return None
+        if self._renderer is None:
+            from skylane.env.render import AerialHighwayRenderer
+
+            self._renderer = AerialHighwayRenderer(self.config)
+        return tuple(
+            self._renderer.render(self.core, e, handover=self._handover[e]) for e in range(self.num_envs)
+        )
+
+    def close_extras(self, **kwargs: Any) -> None:
+        if self._renderer is not None:
+            self._renderer.close()
+            self._renderer = None
+
+
+def _with_masks(info: dict[str, Any], mask: np.ndarray) -> dict[str, Any]:
+    """Gymnasium's vector-info layout: each key ``k`` with a bool [N] ``_k`` saying which copies have it."""
+    out = dict(info)
+    for key in info:
+        out[f"_{key}"] = mask.copy()
+    return out

@@ -1,0 +1,166 @@
+"""Where the cells of a sweep run: in this process, in local worker processes, or as Ray tasks.
+
+Every executor takes jobs ``(cell, work_dir, run_cell)`` and yields one
+:class:`~skylane.experiments.store.CellOutcome` per job as soon as it finishes (in completion order). A job that
+raises, or whose worker dies, still yields an outcome (``ok = False``, with the traceback), so one bad cell never
+stops the others.
+
+- ``InlineExecutor``: in this process, one cell after the other (debugging, tests).
+- ``LocalExecutor``: a ``ProcessPoolExecutor`` with the ``spawn`` start method (a fork of a process that holds
+  torch / numba thread pools can deadlock) and one single-threaded worker per core.
+- ``RayExecutor``: each cell a Ray task with ``num_cpus = 1``; ``ray.init(address)`` joins a running cluster
+  (``--address`` or ``RAY_ADDRESS``), else starts a local Ray with the machine's cores. On a cluster, skylane must
+  be installed on every node and the results folder should be on a shared file system (checkpoints of a resumed
+  cell are looked up in its work folder).
+"""
+
+from __future__ import annotations
+
+import concurrent.futures as cf
+import multiprocessing
+import os
+import sys
+import time
+import traceback
+from collections.abc import Iterator, Sequence
+from typing import Any, Protocol
+
+from skylane.experiments.grid import Cell
+from skylane.experiments.runner import RunCell, execute_cell, single_thread
+from skylane.experiments.store import CellOutcome
+
+__all__ = ["Executor", "InlineExecutor", "LocalExecutor", "RayExecutor", "make_executor"]
+
+Job = tuple[Cell, str, RunCell]
+
+
+def _lost(cell: Cell, start: float, what: str) -> CellOutcome:
+    """The outcome of a job whose worker never reported back (it died, or its result could not be unpickled)."""
+    error = f"{what}\n{traceback.format_exc()}"
+    return CellOutcome(cell.key, False, time.perf_counter() - start, error=error, host="?")
+
+
+class Executor(Protocol):
+    workers: int
+
+    def run(self, jobs: Sequence[Job]) -> Iterator[CellOutcome]: ...
+
+    def close(self) -> None: ...
+
+
+class InlineExecutor:
+    """Runs the jobs one by one in this process."""
+
+    workers = 1
+
+    def run(self, jobs: Sequence[Job]) -> Iterator[CellOutcome]:
+        for cell, work_dir, run_cell in jobs:
+            yield execute_cell(cell, work_dir, run_cell)
+
+    def close(self) -> None:
+        pass
+
+
+class LocalExecutor:
+    """Local worker processes (``spawn``), ``workers`` of them (default: one per core)."""
+
+    def __init__(self, workers: int | None = None):
+        self.workers = max(1, workers or os.cpu_count() or 1)
+        self._pool: cf.ProcessPoolExecutor | None = None
+
+    def _new_pool(self) -> cf.ProcessPoolExecutor:
+        context = multiprocessing.get_context("spawn")
+        return cf.ProcessPoolExecutor(self.workers, mp_context=context, initializer=single_thread)
+
+    def run(self, jobs: Sequence[Job]) -> Iterator[CellOutcome]:
+        if not jobs:
+            return
+        self._pool = self._pool or self._new_pool()
+        start = time.perf_counter()
+        futures = {self._pool.submit(execute_cell, *job): job[0] for job in jobs}
+        broken = False
+        try:
+            for future in cf.as_completed(futures):
+                cell = futures[future]
+                try:
+                    yield future.result()
+                except cf.process.BrokenProcessPool:
+                    broken = True
+                    # a worker died (out of memory, a crash in native code): which cell killed it is unknown, so
+                    # every cell in flight is recorded as failed and can be re-run with --retry-failed
+                    yield _lost(cell, start, "the worker process died while this cell was running or queued")
+                except Exception:
+                    yield _lost(cell, start, "the cell's result could not be received from its worker")
+        finally:
+            # normal end, an interrupt, or the caller stopped iterating: drop whatever has not started
+            for future in futures:
+                future.cancel()
+            if self._pool is not None and (broken or any(not f.done() for f in futures)):
+                self._pool.shutdown(wait=False, cancel_futures=True)
+                self._pool = None
+
+    def close(self) -> None:
+        if self._pool is not None:
+            self._pool.shutdown(wait=True, cancel_futures=True)
+            self._pool = None
+
+
+def _ray_job(cell: Cell, work_dir: str, run_cell: RunCell) -> CellOutcome:
+    single_thread()
+    return execute_cell(cell, work_dir, run_cell)
+
+
+class RayExecutor:
+    """Each cell a Ray task (``num_cpus = 1``). ``address``: a running cluster (default: ``RAY_ADDRESS``); without
+    one, a local Ray is started with ``num_cpus`` (default: the machine's cores) and shut down by :meth:`close`."""
+
+    def __init__(self, address: str | None = None, num_cpus: int | None = None, runtime_env: dict | None = None):
+        try:
+            import ray
+        except ImportError:
+            raise RuntimeError("the Ray backend needs ray: pip install 'skylane[ray]'") from None
+        self._ray = ray
+        self._owned = False
+        address = address or os.environ.get("RAY_ADDRESS") or None
+        if not ray.is_initialized():
+            kwargs: dict[str, Any] = {"include_dashboard": False, "log_to_driver": True}
+            if address:
+                ray.init(address=address, runtime_env=runtime_env, **kwargs)
+            else:
+                # a local Ray's workers import what this process imports (a source checkout included)
+                env = runtime_env or {"env_vars": {"PYTHONPATH": os.pathsep.join(p for p in sys.path if p)}}
+                ray.init(num_cpus=num_cpus or os.cpu_count(), runtime_env=env, **kwargs)
+                self._owned = True
+        self.workers = max(1, int(ray.cluster_resources().get("CPU", 1)))
+        self._task = ray.remote(num_cpus=1, max_retries=0)(_ray_job)
+
+    def run(self, jobs: Sequence[Job]) -> Iterator[CellOutcome]:
+        ray = self._ray
+        start = time.perf_counter()
+        refs = {self._task.remote(*job): job[0] for job in jobs}
+        try:
+            while refs:
+                ready, _ = ray.wait(list(refs), num_returns=1)
+                for ref in ready:
+                    cell = refs.pop(ref)
+                    try:
+                        yield ray.get(ref)
+                    except Exception:
+                        yield _lost(cell, start, "the Ray task of this cell failed (its worker died?)")
+        finally:
+            for ref in refs:
+                ray.cancel(ref, force=True)
+
+    def close(self) -> None:
+        if self._owned and self._ray.is_initialized():
+            self._ray.shutdown()
+            self._owned = False
+
+
+def make_executor(backend: str = "local", workers: int | None = None, address: str | None = None) -> Executor:
+    """``backend`` "local" (processes; ``workers = 0`` runs inline in this process) or "ray"."""
+    if backend == "local":
+        return InlineExecutor() if workers == 0 else LocalExecutor(workers)
+    if backend == "ray":
+        return RayExecutor(address=address, num_cpus=workers or None)
+    raise ValueError(f"backend {backend!r} is unknown: allowed local, ray")

@@ -1,0 +1,160 @@
+"""One figure per paper panel (PNG and PDF, matplotlib's Agg backend), plus an overview of all panels.
+
+What each kind of panel shows (the statistic is always taken across seeds, the unit of replication):
+
+- learning curves ("curve"): each seed's per-episode metric is smoothed with a trailing moving average of
+  ``window`` episodes (entry t = mean of episodes t - window + 1 .. t); the line is the interquartile mean (IQM)
+  across seeds of the smoothed curves and the shaded band its 95% percentile bootstrap interval;
+- bar charts ("bars", "by_n_bs"): each seed contributes the mean over its evaluation episodes (greedy policy,
+  unseen episodes); the bar is the IQM across seeds, the error bar its 95% percentile bootstrap interval, and the
+  dots are the individual seeds (so a disagreement between seeds is visible, not only summarised).
+
+The IQM equals the mean for fewer than 4 seeds; with 5 seeds it is the mean of the middle 3, which is robust to a
+single diverged training run.
+"""
+
+from __future__ import annotations
+
+import os
+from collections.abc import Sequence
+from pathlib import Path
+
+import numpy as np
+
+from skylane.experiments.reproduce import Experiment, Panel
+from skylane.experiments.results import Results
+from skylane.experiments.stats import bootstrap_band, bootstrap_ci, moving_average
+
+__all__ = ["draw_panel", "write_figures"]
+
+STATISTIC = "iqm"
+COLORS = {"bdqn": "tab:blue", "bddqn": "tab:orange", "ddqn": "tab:green", "sdb": "tab:gray"}
+STYLES = {10.0: "-", 20.0: "--"}
+
+
+def _pyplot():
+    os.environ.setdefault("MPLBACKEND", "Agg")
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    return plt
+
+
+def _no_data(ax, text: str = "no data") -> None:
+    ax.text(0.5, 0.5, text, ha="center", va="center", transform=ax.transAxes, color="gray")
+
+
+def _curve_panel(ax, results: Results, panel: Panel, window: int) -> None:
+    drawn = False
+    for k, s in enumerate(panel.series):
+        seeds, curves = results.curves(panel.metric, s.algo, s.target_speed, s.n_bs)
+        if curves.size == 0:
+            continue
+        smooth = moving_average(curves, window, axis=1)
+        point, lo, hi = bootstrap_band(smooth, STATISTIC)
+        x = np.arange(1, smooth.shape[1] + 1)
+        color = COLORS.get(s.algo) if len({p.algo for p in panel.series}) > 1 else f"C{k}"
+        style = STYLES.get(s.target_speed, "-") if len({p.algo for p in panel.series}) > 1 else "-"
+        ax.plot(x, point, style, color=color, label=f"{s.label} ({len(seeds)} seeds)")
+        ax.fill_between(x, lo, hi, color=color, alpha=0.2, linewidth=0)
+        drawn = True
+    if panel.hline is not None:
+        ax.axhline(panel.hline, color="k", lw=0.8, ls=":", label=f"{panel.hline:g} (the paper's bound)")
+    ax.set_xlabel(f"training episode (moving average over {window})")
+    if drawn:
+        ax.legend(fontsize=7)
+    else:
+        _no_data(ax)
+
+
+def _bars(ax, groups: Sequence[tuple[str, str, np.ndarray]], positions: np.ndarray, width: float) -> bool:
+    drawn = False
+    for (label, algo, values), x in zip(groups, positions):
+        if values.size == 0:
+            continue
+        ci = bootstrap_ci(values, STATISTIC)
+        err = np.array([[ci.point - ci.lo], [ci.hi - ci.point]])
+        ax.bar(x, ci.point, width, color=COLORS.get(algo, "tab:purple"), alpha=0.8, label=label)
+        ax.errorbar(x, ci.point, yerr=err, color="k", capsize=3, lw=1)
+        jitter = np.linspace(-width / 4, width / 4, values.size) if values.size > 1 else np.zeros(1)
+        ax.plot(x + jitter, values, "k.", ms=3, alpha=0.6)
+        drawn = True
+    return drawn
+
+
+def _bar_panel(ax, results: Results, panel: Panel) -> None:
+    groups = [(s.label, s.algo, results.eval_values(panel.metric, s.algo, s.target_speed, s.n_bs).values)
+              for s in panel.series]  # fmt: skip
+    x = np.arange(len(groups))
+    if not _bars(ax, groups, x, 0.7):
+        _no_data(ax)
+    ax.set_xticks(x, [g[0] for g in groups])
+
+
+def _by_n_bs_panel(ax, results: Results, panel: Panel, n_bs_values: Sequence[int]) -> None:
+    width = 0.8 / len(panel.series)
+    drawn = False
+    for k, s in enumerate(panel.series):
+        groups = [(s.label if i == 0 else "_", s.algo, results.eval_values(panel.metric, s.algo, s.target_speed,
+                                                                            n).values)
+                  for i, n in enumerate(n_bs_values)]  # fmt: skip
+        x = np.arange(len(n_bs_values)) + (k - (len(panel.series) - 1) / 2) * width
+        drawn |= _bars(ax, groups, x, width)
+    ax.set_xticks(np.arange(len(n_bs_values)), [str(n) for n in n_bs_values])
+    ax.set_xlabel("number of BSs")
+    if drawn:
+        ax.legend(fontsize=7)
+    else:
+        _no_data(ax)
+
+
+def draw_panel(ax, results: Results, panel: Panel, window: int, n_bs_values: Sequence[int]) -> None:
+    """Draw ``panel`` on the matplotlib axes ``ax``."""
+    if panel.kind == "curve":
+        _curve_panel(ax, results, panel, window)
+    elif panel.kind == "bars":
+        _bar_panel(ax, results, panel)
+    elif panel.kind == "by_n_bs":
+        _by_n_bs_panel(ax, results, panel, n_bs_values)
+    else:
+        raise ValueError(f"panel kind {panel.kind!r} is unknown: allowed curve, bars, by_n_bs")
+    ax.set_title(panel.title, fontsize=9)
+    ax.set_ylabel(panel.ylabel, fontsize=8)
+    ax.grid(alpha=0.3)
+
+
+def write_figures(results: Results, exps: Sequence[Experiment], out_dir: str | Path, window: int) -> list[Path]:
+    """One PNG and one PDF per panel, and ``overview.png`` / ``.pdf`` with every panel (3 per row)."""
+    plt = _pyplot()
+    out_dir = Path(out_dir)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    n_bs_of = {exp.name: exp.n_bs for exp in exps}
+    written: list[Path] = []
+    panels = [(exp.name, p) for exp in exps for p in exp.panels]
+    for exp_name, panel in panels:
+        fig, ax = plt.subplots(figsize=(5.0, 3.6), layout="constrained")
+        draw_panel(ax, results, panel, window, n_bs_of[exp_name])
+        written += _save(fig, out_dir / panel.name)
+        plt.close(fig)
+    rows = (len(panels) + 2) // 3
+    fig, axes = plt.subplots(rows, 3, figsize=(15, 3.8 * rows), layout="constrained", squeeze=False)
+    for ax, (exp_name, panel) in zip(axes.flat, panels):
+        draw_panel(ax, results, panel, window, n_bs_of[exp_name])
+    for ax in list(axes.flat)[len(panels) :]:
+        ax.set_visible(False)
+    written += _save(fig, out_dir / "overview")
+    plt.close(fig)
+    return written
+
+
+def _save(fig, stem: Path) -> list[Path]:
+    paths = []
+    for ext in ("png", "pdf"):
+        path = stem.with_suffix(f".{ext}")
+        tmp = path.with_name(f".{path.name}.tmp.{ext}")  # matplotlib picks the format from the suffix
+        fig.savefig(tmp, dpi=130)
+        tmp.replace(path)
+        paths.append(path)
+    return paths

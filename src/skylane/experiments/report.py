@@ -1,0 +1,366 @@
+"""``DIR/REPORT.md``: the scenario, the budget and provenance, then one row per claim of the paper (SPEC.md
+section 9) with the paper's figure, skylane's measurement with its 95% bootstrap interval, and a verdict.
+
+Every measured quantity is a function of across-seed aggregates (the IQM of per-seed values, see
+:mod:`skylane.experiments.stats`); its interval comes from applying the same function to the bootstrap replicates
+(resampling seeds, paired across groups whose seeds line up). Verdict rules, decided by the interval alone:
+
+- direction ("A beats B", "falls", "peaks", quantity q claimed > 0): **holds** if the whole interval is > 0,
+  **does not hold** if it is <= 0, otherwise inconclusive;
+- bound ("below 1%"): holds if the interval's upper end is below the bound, does not hold if its lower end is at
+  or above it, otherwise inconclusive;
+- "stays" (no trend): holds if the interval lies inside +-5% relative change, does not hold if it lies outside,
+  otherwise inconclusive;
+- magnitude (the paper's "+16.7%"): holds if the paper's value is inside the interval and the interval excludes
+  0, does not hold if the paper's value is outside the interval, otherwise inconclusive;
+- any comparison with fewer than ``MIN_SEEDS`` seeds in a group is inconclusive (a percentile bootstrap over 1-2
+  seeds cannot be wider than their range);
+- a claim made of several comparisons holds if all of them hold, does not hold if any does not, otherwise it is
+  inconclusive.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from skylane.config import atomic_write_text
+from skylane.experiments.results import Results, SeedValues
+from skylane.experiments.stats import Interval, aggregate, bootstrap_replicates, percentile_interval
+
+__all__ = [
+    "FAILS",
+    "HOLDS",
+    "INCONCLUSIVE",
+    "Claim",
+    "Comparison",
+    "combine",
+    "derived_interval",
+    "evaluate_claims",
+    "verdict_below",
+    "verdict_matches",
+    "verdict_positive",
+    "verdict_within",
+    "write_report",
+]
+
+HOLDS, FAILS, INCONCLUSIVE = "holds", "does not hold", "inconclusive at this budget"
+MIN_SEEDS = 3
+FLAT_BAND = 0.05  # "stays the same": within +-5% relative change over the BS range
+STATISTIC = "iqm"
+
+
+def _enough(ci: Interval) -> bool:
+    return ci.n >= MIN_SEEDS and bool(np.isfinite([ci.point, ci.lo, ci.hi]).all())
+
+
+def verdict_positive(ci: Interval) -> str:
+    """The claimed quantity is > 0."""
+    if not _enough(ci):
+        return INCONCLUSIVE
+    if ci.lo > 0:
+        return HOLDS
+    if ci.hi <= 0:
+        return FAILS
+    return INCONCLUSIVE
+
+
+def verdict_below(ci: Interval, bound: float) -> str:
+    """The claimed quantity is below ``bound``."""
+    if not _enough(ci):
+        return INCONCLUSIVE
+    if ci.hi < bound:
+        return HOLDS
+    if ci.lo >= bound:
+        return FAILS
+    return INCONCLUSIVE
+
+
+def verdict_within(ci: Interval, lo: float, hi: float) -> str:
+    """The claimed quantity lies in [lo, hi] ("stays the same")."""
+    if not _enough(ci):
+        return INCONCLUSIVE
+    if lo <= ci.lo and ci.hi <= hi:
+        return HOLDS
+    if ci.hi < lo or ci.lo > hi:
+        return FAILS
+    return INCONCLUSIVE
+
+
+def verdict_matches(ci: Interval, paper: float) -> str:
+    """The quantity equals the paper's value ``paper`` (a relative improvement, so its sign must be established)."""
+    if not _enough(ci):
+        return INCONCLUSIVE
+    if not ci.lo <= paper <= ci.hi:
+        return FAILS
+    if ci.lo > 0 or ci.hi < 0:
+        return HOLDS
+    return INCONCLUSIVE
+
+
+def combine(verdicts: Sequence[str]) -> str:
+    if verdicts and all(v == HOLDS for v in verdicts):
+        return HOLDS
+    if any(v == FAILS for v in verdicts):
+        return FAILS
+    return INCONCLUSIVE
+
+
+def derived_interval(fn: Callable[..., np.ndarray], groups: Sequence[SeedValues], seed: int = 0) -> Interval:
+    """``fn`` of the groups' across-seed IQMs, with the percentile interval of ``fn`` over bootstrap replicates.
+
+    The same bootstrap seed for every group: groups with the same seeds are resampled seed for seed (paired).
+    """
+    n = min((len(g.values) for g in groups), default=0)
+    if n == 0:
+        return Interval(np.nan, np.nan, np.nan, 0)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        point = float(fn(*(aggregate(g.values, STATISTIC) for g in groups)))
+        reps = fn(*(bootstrap_replicates(g.values, STATISTIC, seed=seed) for g in groups))
+    lo, hi = percentile_interval(np.where(np.isfinite(reps), reps, np.nan))
+    return Interval(point, float(lo), float(hi), n)
+
+
+@dataclass(frozen=True)
+class Comparison:
+    label: str
+    interval: Interval
+    verdict: str
+    scale: float = 1.0  # display: 100 for percentages
+    unit: str = ""
+
+    @property
+    def measured(self) -> str:
+        return self.interval.format(self.scale, 3, self.unit)
+
+
+@dataclass(frozen=True)
+class Claim:
+    number: int
+    text: str
+    figure: str
+    paper: str
+    measure: str  # what skylane measures, in words
+    comparisons: tuple[Comparison, ...]
+
+    @property
+    def verdict(self) -> str:
+        return combine([c.verdict for c in self.comparisons])
+
+
+def _relative(a, b):
+    return (a - b) / np.abs(b)
+
+
+def _relative_drop(a, b):
+    """How much lower ``a`` is than ``b``, relative to ``b`` (the paper's "10.9% lower HO rate")."""
+    return (b - a) / np.abs(b)
+
+
+def _slope_change(x: np.ndarray) -> Callable[..., np.ndarray]:
+    """Relative change across the BS range by least squares: slope * (x_max - x_min) / mean(y)."""
+    xc = x - x.mean()
+
+    def fn(*ys):
+        y = np.stack(ys, axis=-1)
+        slope = (y * xc).sum(axis=-1) / (xc**2).sum()
+        return slope * (x.max() - x.min()) / np.abs(y.mean(axis=-1))
+
+    return fn
+
+
+def evaluate_claims(results: Results, n_bs_values: Sequence[int] = (5, 10, 15, 20, 25)) -> list[Claim]:
+    """The paper's claims (SPEC.md section 9), each measured on ``results`` and given a verdict."""
+    ev, late = results.eval_values, results.late_train_values
+    claims: list[Claim] = []
+
+    comps = []
+    for v in (10.0, 20.0):
+        ci = derived_interval(lambda a: a, [late("ho_rate", "bddqn", v, 15)])
+        comps.append(Comparison(f"BDDQN v={v:g}", ci, verdict_below(ci, 0.01), 100, "%"))
+    claims.append(Claim(1, "BDDQN's HO rate converges below 1% after about 1000 episodes", "Fig. 3(c)",
+                        "< 1% after ~1000 of 2000 episodes",
+                        "HO rate over the second half of training (IQM over seeds)", tuple(comps)))  # fmt: skip
+
+    comps = []
+    for algo, name in (("bdqn", "BDQN"), ("bddqn", "BDDQN")):
+        ci = derived_interval(np.subtract, [late("transport_return", algo, v, 15) for v in (10.0, 20.0)])
+        comps.append(Comparison(f"{name}: v=10 minus v=20", ci, verdict_positive(ci)))
+    claims.append(Claim(2, "The transport reward falls as the target speed rises", "Fig. 3(a)",
+                        "lower at v = 20 than at v = 10",
+                        "transport return over the second half of training, v=10 minus v=20", tuple(comps)))  # fmt: skip
+
+    comps = []
+    for algo, name in (("bdqn", "BDQN"), ("bddqn", "BDDQN")):
+        for other, oname in (("ddqn", "DDQN"), ("sdb", "SDB")):
+            for metric, short, fn in (("transport_return", "transport", _relative), ("comm_return", "comm",
+                                      _relative), ("ho_rate", "HO rate lower", _relative_drop)):  # fmt: skip
+                ci = derived_interval(fn, [ev(metric, algo, 10.0, 15), ev(metric, other, 10.0, 15)])
+                comps.append(Comparison(f"{name} vs {oname}: {short}", ci, verdict_positive(ci), 100, "%"))
+    claims.append(Claim(3, "BDDQN and BDQN beat DDQN and SDB on all three metrics at v = 10", "Fig. 4",
+                        "better on transport, communication and HO rate",
+                        "relative improvement of the evaluation means (IQM over seeds)", tuple(comps)))  # fmt: skip
+
+    comps = []
+    for metric, short, fn, paper in (("transport_return", "transport", _relative, 0.167),
+                                     ("comm_return", "comm", _relative, 0.234),
+                                     ("ho_rate", "HO rate lower", _relative_drop, 0.109)):  # fmt: skip
+        ci = derived_interval(fn, [ev(metric, "bddqn", 10.0, 15), ev(metric, "sdb", 10.0, 15)])
+        comps.append(Comparison(f"BDDQN vs SDB: {short} (paper {paper:.1%})", ci, verdict_matches(ci, paper), 100,
+                                "%"))  # fmt: skip
+    claims.append(Claim(4, "BDDQN vs SDB at v = 10: +16.7% transport, +23.4% communication, 10.9% lower HO rate",
+                        "Fig. 4", "+16.7% / +23.4% / -10.9%",
+                        "relative difference of the evaluation means; the paper's value inside the 95% CI",
+                        tuple(comps)))  # fmt: skip
+
+    x = np.asarray(n_bs_values, dtype=np.float64)
+    change = _slope_change(x)
+    comps = []
+    for algo, name in (("bdqn", "BDQN"), ("bddqn", "BDDQN")):
+        ci = derived_interval(lambda *ys: -change(*ys), [ev("transport_return", algo, 10.0, n) for n in n_bs_values])
+        comps.append(Comparison(f"{name}: fall over {n_bs_values[0]}-{n_bs_values[-1]} BSs", ci,
+                                verdict_positive(ci), 100, "%"))  # fmt: skip
+    ci = derived_interval(change, [ev("transport_return", "sdb", 10.0, n) for n in n_bs_values])
+    comps.append(Comparison(f"SDB: change over {n_bs_values[0]}-{n_bs_values[-1]} BSs (within +-5%)", ci,
+                            verdict_within(ci, -FLAT_BAND, FLAT_BAND), 100, "%"))  # fmt: skip
+    claims.append(Claim(5, "With more BSs the learned transport reward falls while SDB's stays", "Fig. 5(a)",
+                        "BDQN/BDDQN fall, SDB flat",
+                        "least-squares relative change of the evaluation transport return across the BS counts",
+                        tuple(comps)))  # fmt: skip
+
+    comps = []
+    others = [n for n in n_bs_values if n != 15]
+    if 15 in n_bs_values and others:
+        for algo, name in (("bdqn", "BDQN"), ("bddqn", "BDDQN")):
+            groups = [ev("comm_return", algo, 10.0, 15)] + [ev("comm_return", algo, 10.0, n) for n in others]
+            ci = derived_interval(lambda y15, *ys: y15 - np.max(np.stack(ys), axis=0), groups)
+            comps.append(Comparison(f"{name}: 15 BSs minus the best other", ci, verdict_positive(ci)))
+    claims.append(Claim(6, "The communication reward peaks at 15 BSs", "Fig. 5(b)", "maximum at 15 BSs",
+                        "evaluation communication return at 15 BSs minus the highest at another BS count",
+                        tuple(comps)))  # fmt: skip
+
+    ci = derived_interval(np.subtract, [late("ho_rate", "bddqn", 10.0, n) for n in (5, 15)])
+    claims.append(Claim(7, "BDDQN's HO rate with 5 BSs is above that with 15", "Fig. 5(c)", "higher with 5 BSs",
+                        "HO rate over the second half of training, 5 BSs minus 15 BSs",
+                        (Comparison("BDDQN: 5 minus 15 BSs", ci, verdict_positive(ci), 100, " pp"),)))  # fmt: skip
+    return claims
+
+
+def _md_cell(text: str) -> str:
+    return text.replace("|", "\\|")
+
+
+def _fmt_s(seconds: float) -> str:
+    seconds = float(seconds or 0.0)
+    return f"{seconds:.0f} s ({seconds / 60:.1f} min)" if seconds < 7200 else f"{seconds / 3600:.2f} h"
+
+
+def render_report(claims: Sequence[Claim], meta: dict[str, Any], scenario: dict[str, Any],
+                  figures: Sequence[str]) -> str:  # fmt: skip
+    """The Markdown text of REPORT.md."""
+    budget = meta.get("budget", {})
+    lines = [
+        "# skylane reproduction of Yan et al. 2023 (Figs. 3-5)",
+        "",
+        f"Command: `{meta.get('command', '')}`  ",
+        f"skylane {meta.get('skylane', '')}, commit `{meta.get('commit', 'unknown')}`  ",
+        f"Machine: {meta.get('machine', '')}, Python {meta.get('python', '')}  ",
+        f"Wall time: {_fmt_s(meta.get('wall_s', 0.0))} for this invocation (sweep {_fmt_s(meta.get('sweep_wall_s'))});"
+        f" the cells' own compute time adds up to {_fmt_s(meta.get('cell_compute_s', 0.0))}.",
+        "",
+        "## Scenario and budget",
+        "",
+        "| | |",
+        "|---|---|",
+    ]
+    for key, value in scenario.items():
+        lines.append(f"| {key} | {value} |")
+    lines += [
+        f"| budget | `{budget.get('name', '')}`: {budget.get('episodes')} training episodes per learned cell, "
+        f"{budget.get('seeds')} seeds, {budget.get('eval_episodes')} evaluation episodes per cell (greedy policy, "
+        f"seeds never used in training), curves smoothed over {budget.get('smooth_window')} episodes |",
+        f"| cells | {meta.get('cells')} ({meta.get('cells_failed', 0)} failed) |",
+        "",
+        "## Claims",
+        "",
+        "| # | claim | paper | skylane (IQM over seeds, 95% bootstrap CI) | verdict |",
+        "|---|---|---|---|---|",
+    ]
+    for c in claims:
+        measured = "<br>".join(f"{x.label}: {x.measured} — {x.verdict}" for x in c.comparisons) or "no data"
+        lines.append(
+            f"| {c.number} | {_md_cell(c.text)} ({c.figure}) | {_md_cell(c.paper)} | {_md_cell(measured)} | "
+            f"**{c.verdict}** |"
+        )
+    lines += ["", "What each claim measures:", ""]
+    lines += [f"{c.number}. {c.measure}." for c in claims]
+    lines += [
+        "",
+        "## Verdict rules",
+        "",
+        "Each quantity is computed from the across-seed interquartile means (IQM; the mean for fewer than 4 seeds) of "
+        "per-seed values; its 95% interval is the percentile interval of the same quantity over 4000 bootstrap "
+        "resamples of the seeds (paired across algorithms, which share evaluation episodes seed by seed).",
+        "",
+        "- direction claims hold if the whole interval is on the claimed side of 0, do not hold if it is on the "
+        "other side (or at 0), else inconclusive;",
+        "- the 1% bound holds if the interval's upper end is below 1%, does not hold if its lower end is at or above;",
+        f"- \"stays\" holds if the interval is inside +-{FLAT_BAND:.0%} relative change, does not hold if outside;",
+        "- a paper magnitude (+16.7%, ...) holds if it lies inside the interval and the interval excludes 0, and does "
+        "not hold if it lies outside the interval;",
+        f"- fewer than {MIN_SEEDS} seeds: inconclusive; a claim of several comparisons holds if all hold and does "
+        "not hold if any does not.",
+        "",
+        "A claim that does not hold is a finding about this simulator and budget, not a bug tuned away.",
+        "",
+        "## Figures",
+        "",
+    ]
+    for path in figures:
+        if path.endswith(".png") and not path.endswith("overview.png"):
+            lines.append(f"- [{Path(path).stem}]({path}) ([pdf]({path[:-4]}.pdf))")
+    if any(p.endswith("overview.png") for p in figures):
+        lines += ["", "![all panels](figures/overview.png)"]
+    failed = meta.get("failed_cells") or []
+    if failed:
+        lines += ["", "## Failed cells", ""] + [f"- `{f}`" for f in failed]
+    return "\n".join(lines) + "\n"
+
+
+def _scenario(config_dict: dict[str, Any]) -> dict[str, Any]:
+    c = config_dict
+    return {
+        "area": f"{c['area']['width_m']:g} m x {c['area']['height_m']:g} m, BSs re-drawn uniformly at every reset"
+        if c["bs"]["layout"] == "random" else f"{c['area']['width_m']:g} m x {c['area']['height_m']:g} m",
+        "UAVs": f"{c['uavs']['n_uavs']} controlled on {c['highway']['lanes_count']} lanes at "
+        f"{c['highway']['altitude_m']:g} m, target speeds {c['uavs']['target_speeds']} m/s",
+        "channel": f"3GPP TR 36.777 {c['radio']['scenario']}, {c['radio']['fc_ghz']:g} GHz, path loss "
+        f"'{c['radio']['pathloss']}', P_T {c['radio']['tx_power_dbm']:g} dBm, h_BS {c['radio']['h_bs_m']:g} m",
+        "association": f"n_rf {c['association']['n_rf']}, quota {c['association']['quota']}, "
+        f"gamma_th {c['association']['gamma_th_db']:g} dB, HO penalty {c['association']['ho_penalty']:g}",
+        "episode": f"{c['episode']['duration']} slots of 1/{c['episode']['policy_frequency']} s",
+        "learner": ", ".join(f"{k} {c['agent'][k]}" for k in ("lr", "gamma", "batch_size", "buffer_size",
+                                                                "learning_starts", "target_update", "dueling")),
+    }  # fmt: skip
+
+
+def write_report(
+    out_dir: str | Path,
+    results: Results,
+    budget: Any,
+    figures: Sequence[Path],
+    meta: dict[str, Any],
+    config_dict: dict[str, Any] | None = None,
+) -> Path:
+    """Evaluate the claims on ``results`` and write ``out_dir/REPORT.md`` (figure links relative to it)."""
+    from skylane.config import SkylaneConfig
+
+    out_dir = Path(out_dir)
+    claims = evaluate_claims(results, budget.n_bs_values)
+    rel = [str(Path(p).resolve().relative_to(out_dir.resolve())) for p in figures]
+    text = render_report(claims, meta, _scenario(config_dict or SkylaneConfig().to_dict()), rel)
+    return atomic_write_text(out_dir / "REPORT.md", text)

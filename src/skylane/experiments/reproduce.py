@@ -1,0 +1,224 @@
+"""The paper's experiments (Figs. 3, 4 and 5; SPEC.md section 9) as cells and panels, and ``reproduce``.
+
+- Fig. 3: 15 BSs, v in {10, 20} m/s, BDQN and BDDQN: training curves of (a) the transport return, (b) the
+  communication return per episode, (c) BDDQN's HO rate.
+- Fig. 4: v = 10 m/s, 15 BSs: BDQN, BDDQN, DDQN and SDB, (a) transport, (b) communication return, (c) HO rate of
+  the greedy policy on evaluation episodes.
+- Fig. 5: v = 10 m/s, n_bs in {5, 10, 15, 20, 25}: BDQN, BDDQN and SDB, (a) transport and (b) communication return
+  (evaluation); (c) BDDQN's HO rate during training with 5 and 15 BSs.
+
+The cells of the three figures overlap (BDDQN at v = 10 with 15 BSs is in all of them) and run once.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import platform
+import subprocess
+import sys
+import time
+from dataclasses import asdict, dataclass
+from pathlib import Path
+
+import skylane
+from skylane.config import SkylaneConfig
+from skylane.experiments.executors import Executor
+from skylane.experiments.grid import Cell, unique_cells
+from skylane.experiments.runner import RunCell, train_and_evaluate
+from skylane.experiments.store import write_json
+from skylane.experiments.sweep import SweepReport, run_sweep
+
+__all__ = ["BUDGETS", "FULL", "QUICK", "Budget", "Experiment", "Panel", "Series", "experiments", "reproduce",
+           "reproduce_cells"]  # fmt: skip
+
+PAPER_N_BS = (5, 10, 15, 20, 25)
+
+
+@dataclass(frozen=True)
+class Budget:
+    """How much to run: training episodes per learned cell, seeds per configuration, evaluation episodes per
+    cell, the moving-average window of the learning curves, and the BS counts of Fig. 5."""
+
+    name: str
+    episodes: int
+    seeds: int
+    eval_episodes: int
+    smooth_window: int
+    n_bs_values: tuple[int, ...] = PAPER_N_BS
+
+
+# The full budget is SPEC.md section 9's. The quick one is sized from measured cell times on 2 shared cores (a
+# learned training episode costs about 0.4 s: 40 slots, one gradient step each) so that the whole
+# `reproduce --quick` (9 learned configurations and 3 SDB ones, 3 seeds each) ends within 10 minutes; it keeps 3
+# seeds (the report's minimum for a verdict) and drops 10 and 20 BSs from Fig. 5 rather than seeds or episodes.
+# Evaluation runs 32 env copies at once, so 32 evaluation episodes cost about as much as one.
+FULL = Budget("full", episodes=2000, seeds=5, eval_episodes=64, smooth_window=50)
+QUICK = Budget("quick", episodes=60, seeds=3, eval_episodes=32, smooth_window=10, n_bs_values=(5, 15, 25))
+BUDGETS = {"quick": QUICK, "full": FULL}
+
+
+@dataclass(frozen=True)
+class Series:
+    """One line or bar group of a panel: an algorithm at a speed and BS count (``n_bs = 0``: the panel's axis)."""
+
+    label: str
+    algo: str
+    target_speed: float
+    n_bs: int = 15
+
+
+@dataclass(frozen=True)
+class Panel:
+    """One figure panel. ``kind``: "curve" (training curves), "bars" (one bar per series, evaluation) or
+    "by_n_bs" (grouped bars over the budget's BS counts, evaluation)."""
+
+    name: str
+    title: str
+    kind: str
+    metric: str
+    ylabel: str
+    series: tuple[Series, ...]
+    hline: float | None = None
+
+
+@dataclass(frozen=True)
+class Experiment:
+    name: str
+    caption: str
+    algos: tuple[str, ...]
+    target_speeds: tuple[float, ...]
+    n_bs: tuple[int, ...]
+    panels: tuple[Panel, ...]
+
+
+TRANSPORT, COMM, HO = "transport_return", "comm_return", "ho_rate"
+YLABEL = {
+    TRANSPORT: "transport return per UAV (sum of r_tran)",
+    COMM: "communication return per UAV (sum of r_tele)",
+    HO: "HO rate (handovers per UAV per slot)",
+}
+NAMES = {"bdqn": "BDQN", "bddqn": "BDDQN", "ddqn": "DDQN", "sdb": "SDB"}
+
+
+def experiments(budget: Budget) -> list[Experiment]:
+    """Figs. 3, 4 and 5 of the paper as cells to run and panels to draw."""
+    fig3_series = tuple(Series(f"{NAMES[a]} v={v:g}", a, v) for a in ("bdqn", "bddqn") for v in (10.0, 20.0))
+    fig3 = Experiment(
+        "fig3", "15 BSs, v in {10, 20} m/s: training curves", ("bdqn", "bddqn"), (10.0, 20.0), (15,),
+        (
+            Panel("fig3a", "Fig. 3(a) transport return (training)", "curve", TRANSPORT, YLABEL[TRANSPORT], fig3_series),
+            Panel("fig3b", "Fig. 3(b) communication return (training)", "curve", COMM, YLABEL[COMM], fig3_series),
+            Panel("fig3c", "Fig. 3(c) HO rate of BDDQN (training)", "curve", HO, YLABEL[HO],
+                  tuple(s for s in fig3_series if s.algo == "bddqn"), hline=0.01),
+        ),
+    )  # fmt: skip
+    fig4_series = tuple(Series(NAMES[a], a, 10.0) for a in ("bdqn", "bddqn", "ddqn", "sdb"))
+    fig4 = Experiment(
+        "fig4", "15 BSs, v = 10 m/s: greedy policies on evaluation episodes", ("bdqn", "bddqn", "ddqn", "sdb"),
+        (10.0,), (15,),
+        tuple(
+            Panel(f"fig4{p}", f"Fig. 4({p}) {title} (evaluation)", "bars", m, YLABEL[m], fig4_series)
+            for p, title, m in (("a", "transport return", TRANSPORT), ("b", "communication return", COMM),
+                                ("c", "HO rate", HO))
+        ),
+    )  # fmt: skip
+    fig5_series = tuple(Series(NAMES[a], a, 10.0, 0) for a in ("bdqn", "bddqn", "sdb"))
+    fig5 = Experiment(
+        "fig5", f"v = 10 m/s, n_bs in {set(budget.n_bs_values)}", ("bdqn", "bddqn", "sdb"), (10.0,),
+        budget.n_bs_values,
+        (
+            Panel("fig5a", "Fig. 5(a) transport return vs BSs (evaluation)", "by_n_bs", TRANSPORT, YLABEL[TRANSPORT],
+                  fig5_series),
+            Panel("fig5b", "Fig. 5(b) communication return vs BSs (evaluation)", "by_n_bs", COMM, YLABEL[COMM],
+                  fig5_series),
+            Panel("fig5c", "Fig. 5(c) HO rate of BDDQN, 5 vs 15 BSs (training)", "curve", HO, YLABEL[HO],
+                  (Series("BDDQN 5 BSs", "bddqn", 10.0, 5), Series("BDDQN 15 BSs", "bddqn", 10.0, 15))),
+        ),
+    )  # fmt: skip
+    return [fig3, fig4, fig5]
+
+
+def reproduce_cells(budget: Budget, base: SkylaneConfig | None = None) -> list[Cell]:
+    """Every cell the three figures need, each once."""
+    base = base or SkylaneConfig()
+    cells = (
+        Cell(algo, v, n_bs, seed, budget.episodes, budget.eval_episodes, base)
+        for exp in experiments(budget)
+        for algo in exp.algos
+        for v in exp.target_speeds
+        for n_bs in exp.n_bs
+        for seed in range(budget.seeds)
+    )
+    return unique_cells(cells)
+
+
+def _git(*args: str) -> str:
+    try:
+        out = subprocess.run(["git", *args], capture_output=True, text=True, timeout=10, check=True,
+                             cwd=Path(skylane.__file__).resolve().parent)  # fmt: skip
+    except (OSError, subprocess.SubprocessError):
+        return ""
+    return out.stdout.strip()
+
+
+def provenance(command: str) -> dict[str, object]:
+    """Where a result came from: the command, skylane's version and git commit, the machine."""
+    commit = _git("rev-parse", "HEAD")
+    dirty = bool(_git("status", "--porcelain", "--untracked-files=no")) if commit else False
+    return {
+        "command": command,
+        "skylane": skylane.__version__,
+        "commit": (commit + (" (with uncommitted changes)" if dirty else "")) or "unknown",
+        "python": platform.python_version(),
+        "machine": f"{platform.machine()}, {os.cpu_count()} cores, {platform.system()}",
+    }
+
+
+def reproduce(
+    out_dir: str | Path,
+    budget: Budget = QUICK,
+    executor: Executor | None = None,
+    run_cell: RunCell = train_and_evaluate,
+    progress: bool = True,
+    command: str | None = None,
+    base: SkylaneConfig | None = None,
+) -> tuple[SweepReport, Path]:
+    """Run (or resume) the Fig. 3-5 cells under ``out_dir``, then write the figures and ``REPORT.md``."""
+    from skylane.experiments.figures import write_figures
+    from skylane.experiments.report import write_report
+    from skylane.experiments.results import Results
+
+    start = time.perf_counter()
+    out_dir = Path(out_dir)
+    cells = reproduce_cells(budget, base)
+    sweep = run_sweep(cells, out_dir, run_cell=run_cell, executor=executor, progress=progress)
+    results = Results.from_dir(out_dir)
+    figures = write_figures(results, experiments(budget), out_dir / "figures", budget.smooth_window)
+    meta = {
+        **provenance(command or " ".join(["skylane", *sys.argv[1:]])),
+        "budget": asdict(budget),
+        "cells": len(cells),
+        "cells_failed": len(sweep.failed),
+        "sweep_wall_s": sweep.wall_s,
+        "wall_s": time.perf_counter() - start,
+        "cell_compute_s": _compute_seconds(out_dir, cells),
+        "failed_cells": [c.label for c in cells if c.key in set(sweep.failed)],
+    }
+    config_dict = (base or SkylaneConfig()).to_dict()
+    report = write_report(out_dir, results, budget, figures, meta, config_dict)
+    meta["wall_s"] = time.perf_counter() - start  # figures and report included
+    write_json(out_dir / "reproduce.json", meta)
+    return sweep, report
+
+
+def _compute_seconds(out_dir: Path, cells: list[Cell]) -> float:
+    """Sum of the cells' own wall times (over the runs that produced them, resumed sweeps included)."""
+    from skylane.experiments.store import ResultStore
+
+    store = ResultStore(out_dir)
+    total = 0.0
+    for cell in cells:
+        if store.is_done(cell):
+            total += float(json.loads((store.cell_dir(cell) / "result.json").read_text()).get("wall_s") or 0.0)
+    return total

@@ -1,0 +1,184 @@
+"""The results folder of a sweep: one folder per cell, written so that a crash never leaves a half result.
+
+Layout of ``DIR``::
+
+    DIR/cells/<label>-<key>/cell.json     the cell: its identity (resolved config, budget, version) and label
+    DIR/cells/<label>-<key>/train.csv     one row per training episode (SPEC.md section 8 metrics)
+    DIR/cells/<label>-<key>/eval.csv      one row per evaluation episode
+    DIR/cells/<label>-<key>/result.json   written last: the cell is done (status, wall time, summary)
+    DIR/cells/<label>-<key>/failed.json   instead of result.json: the error and its traceback
+    DIR/cells/<label>-<key>/work/         the learner's own files (checkpoints, its metrics CSV)
+    DIR/train_episodes.csv                tidy: one row per (cell, training episode), all cells
+    DIR/eval_episodes.csv                 tidy: one row per (cell, evaluation episode), all cells
+
+Every file is written to a temporary name in the same folder and moved into place with ``os.replace`` (atomic on
+POSIX), and ``result.json`` comes after the CSVs, so "result.json exists" means "the cell is complete".
+"""
+
+from __future__ import annotations
+
+import csv
+import io
+import json
+import math
+from collections.abc import Iterable, Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+from skylane.config import atomic_write_text
+from skylane.experiments.grid import Cell
+
+__all__ = ["CellOutcome", "ResultStore", "read_rows", "rows_to_csv"]
+
+TABLES = {"train": "train_episodes", "eval": "eval_episodes"}
+
+
+@dataclass
+class CellOutcome:
+    """What a worker sends back for one cell. ``error`` holds the traceback of a failed cell."""
+
+    key: str
+    ok: bool
+    wall_s: float
+    train_rows: list[dict[str, Any]] = field(default_factory=list)
+    eval_rows: list[dict[str, Any]] = field(default_factory=list)
+    summary: dict[str, Any] = field(default_factory=dict)
+    error: str = ""
+    host: str = ""
+
+
+def _columns(rows: Iterable[dict[str, Any]]) -> list[str]:
+    cols: dict[str, None] = {}
+    for row in rows:
+        cols.update(dict.fromkeys(row))
+    return list(cols)
+
+
+def rows_to_csv(rows: Sequence[dict[str, Any]], columns: Sequence[str] | None = None) -> str:
+    """CSV text of ``rows`` (columns: the union in order of first appearance; a missing value is empty)."""
+    buf = io.StringIO()
+    writer = csv.DictWriter(buf, fieldnames=list(columns or _columns(rows)), lineterminator="\n")
+    writer.writeheader()
+    writer.writerows(rows)
+    return buf.getvalue()
+
+
+def _parse(value: str) -> Any:
+    if value == "":
+        return math.nan
+    for kind in (int, float):
+        try:
+            return kind(value)
+        except ValueError:
+            pass
+    return {"True": True, "False": False}.get(value, value)
+
+
+def read_rows(path: Path) -> list[dict[str, Any]]:
+    """Rows of a CSV file, numbers parsed (empty cells are NaN)."""
+    with open(path, newline="") as fh:
+        return [{k: _parse(v) for k, v in row.items()} for row in csv.DictReader(fh)]
+
+
+def _json_safe(value: Any) -> Any:
+    """Plain JSON data: numpy scalars to Python numbers, NaN/inf to None (JSON has neither)."""
+    if isinstance(value, dict):
+        return {str(k): _json_safe(v) for k, v in value.items()}
+    if isinstance(value, (list, tuple)):
+        return [_json_safe(v) for v in value]
+    if hasattr(value, "item") and callable(value.item):
+        value = value.item()
+    if isinstance(value, float) and not math.isfinite(value):
+        return None
+    return value
+
+
+def _without(row: dict[str, Any], keys: Iterable[str]) -> dict[str, Any]:
+    return {k: v for k, v in row.items() if k not in keys}
+
+
+def write_json(path: Path, data: Any) -> Path:
+    return atomic_write_text(path, json.dumps(_json_safe(data), indent=2, sort_keys=True) + "\n")
+
+
+class ResultStore:
+    """The results folder ``root`` (see the module docstring)."""
+
+    def __init__(self, root: str | Path):
+        self.root = Path(root)
+
+    def cell_dir(self, cell: Cell) -> Path:
+        return self.root / "cells" / f"{cell.label}-{cell.key}"
+
+    def work_dir(self, cell: Cell) -> Path:
+        return self.cell_dir(cell) / "work"
+
+    def is_done(self, cell: Cell) -> bool:
+        return (self.cell_dir(cell) / "result.json").is_file()
+
+    def is_failed(self, cell: Cell) -> bool:
+        return not self.is_done(cell) and (self.cell_dir(cell) / "failed.json").is_file()
+
+    def pending(self, cells: Iterable[Cell], retry_failed: bool = False) -> list[Cell]:
+        """The cells still to run: neither done nor (unless ``retry_failed``) recorded as failed."""
+        return [c for c in cells if not self.is_done(c) and (retry_failed or not self.is_failed(c))]
+
+    def write_spec(self, cell: Cell) -> None:
+        write_json(self.cell_dir(cell) / "cell.json", {"key": cell.key, "label": cell.label, **cell.identity()})
+
+    def write_outcome(self, cell: Cell, outcome: CellOutcome) -> None:
+        """Record a finished cell: its tables then result.json, or failed.json with the traceback."""
+        folder = self.cell_dir(cell)
+        meta = {"key": cell.key, "label": cell.label, "wall_s": outcome.wall_s, "host": outcome.host}
+        if not outcome.ok:
+            write_json(folder / "failed.json", {**meta, "status": "failed", "error": outcome.error})
+            return
+        columns = cell.columns()
+        for kind, rows in (("train", outcome.train_rows), ("eval", outcome.eval_rows)):
+            # the cell's own columns win over a row's key of the same name (an evaluation row's "seed" is the
+            # evaluation seed, which the cell's key already determines)
+            tidy = [{**columns, "episode": i, **_without(row, columns)} for i, row in enumerate(rows)]
+            atomic_write_text(folder / f"{kind}.csv", rows_to_csv(tidy, _columns([columns, {"episode": 0}, *tidy])))
+        write_json(folder / "result.json", {**meta, "status": "ok", "summary": outcome.summary})
+        (folder / "failed.json").unlink(missing_ok=True)  # a successful retry clears the old failure
+
+    def read_result(self, cell: Cell) -> dict[str, Any]:
+        return json.loads((self.cell_dir(cell) / "result.json").read_text())
+
+    def read_failure(self, cell: Cell) -> dict[str, Any]:
+        return json.loads((self.cell_dir(cell) / "failed.json").read_text())
+
+    def cell_rows(self, cell: Cell, kind: str) -> list[dict[str, Any]]:
+        path = self.cell_dir(cell) / f"{kind}.csv"
+        return read_rows(path) if path.is_file() else []
+
+    def consolidate(self, cells: Iterable[Cell], fmt: str = "csv") -> dict[str, Path]:
+        """Write the tidy tables over the finished ``cells`` (``fmt`` "csv" or "parquet"); returns their paths."""
+        if fmt not in ("csv", "parquet"):
+            raise ValueError(f"table format {fmt!r} is unknown: allowed csv, parquet")
+        done = [c for c in cells if self.is_done(c)]
+        paths = {}
+        for kind, name in TABLES.items():
+            rows = [row for c in done for row in self.cell_rows(c, kind)]
+            if fmt == "csv":
+                paths[kind] = atomic_write_text(self.root / f"{name}.csv", rows_to_csv(rows))
+            else:
+                paths[kind] = _write_parquet(self.root / f"{name}.parquet", rows)
+        return paths
+
+    def table(self, kind: str) -> list[dict[str, Any]]:
+        """A tidy table written by :meth:`consolidate` (CSV)."""
+        return read_rows(self.root / f"{TABLES[kind]}.csv")
+
+
+def _write_parquet(path: Path, rows: list[dict[str, Any]]) -> Path:
+    try:
+        import pyarrow as pa
+        import pyarrow.parquet as pq
+    except ImportError:
+        raise RuntimeError("Parquet tables need pyarrow (pip install pyarrow); use the csv format instead") from None
+    tmp = path.with_name(f".{path.name}.tmp")
+    pq.write_table(pa.Table.from_pylist(rows), tmp)
+    tmp.replace(path)
+    return path

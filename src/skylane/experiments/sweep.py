@@ -1,0 +1,105 @@
+"""Resumable, fault-tolerant sweeps over a list of cells.
+
+- Resumable: a cell whose ``result.json`` exists is skipped, and each cell is recorded the moment it finishes, so
+  killing a sweep loses at most the cells in flight (and a learner resumes those from its last checkpoint).
+- Fault-tolerant: a failing cell is recorded with its traceback (``failed.json``) and the others go on; a later
+  sweep skips it unless ``retry_failed``.
+- At the end the tidy tables (one row per cell x episode) are rebuilt over every finished cell.
+"""
+
+from __future__ import annotations
+
+import os
+import time
+from collections.abc import Sequence
+from contextlib import nullcontext
+from dataclasses import dataclass, field
+from pathlib import Path
+
+from skylane.experiments.executors import Executor, make_executor
+from skylane.experiments.grid import Cell, unique_cells
+from skylane.experiments.runner import RunCell, train_and_evaluate
+from skylane.experiments.store import ResultStore
+
+__all__ = ["SweepReport", "run_sweep"]
+
+
+@dataclass
+class SweepReport:
+    """What a sweep did: cells run now, skipped (done before), failed (now or before, not retried)."""
+
+    total: int
+    ran: list[str] = field(default_factory=list)
+    skipped: list[str] = field(default_factory=list)
+    failed: list[str] = field(default_factory=list)
+    wall_s: float = 0.0
+    tables: dict[str, Path] = field(default_factory=dict)
+
+    @property
+    def ok(self) -> bool:
+        return not self.failed
+
+
+def _progress(enabled: bool):
+    if not enabled:
+        return nullcontext(None)
+    from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn, TimeRemainingColumn
+
+    return Progress(
+        TextColumn("[bold]{task.description}"), BarColumn(), MofNCompleteColumn(),
+        TextColumn("{task.fields[status]}"), TimeElapsedColumn(), TimeRemainingColumn(),
+    )  # fmt: skip
+
+
+def run_sweep(
+    cells: Sequence[Cell],
+    out_dir: str | Path,
+    run_cell: RunCell = train_and_evaluate,
+    executor: Executor | None = None,
+    retry_failed: bool = False,
+    progress: bool = True,
+    table_format: str = "csv",
+) -> SweepReport:
+    """Run every unfinished cell of ``cells`` under ``out_dir`` (see the module docstring).
+
+    ``executor`` defaults to local worker processes, one per core; it is closed here only if created here.
+    """
+    start = time.perf_counter()
+    cells = unique_cells(cells)
+    store = ResultStore(out_dir)
+    pending = store.pending(cells, retry_failed)
+    pending_keys = {c.key for c in pending}
+    report = SweepReport(total=len(cells))
+    report.skipped = [c.key for c in cells if store.is_done(c)]
+    previously_failed = [c.key for c in cells if c.key not in pending_keys and not store.is_done(c)]
+    by_key = {c.key: c for c in pending}
+    for cell in pending:
+        store.write_spec(cell)
+
+    own = executor is None and bool(pending)
+    if own:
+        executor = make_executor("local", workers=min(len(pending), os.cpu_count() or 1))
+    try:
+        with _progress(progress) as bar:
+            task = None
+            if bar is not None:
+                task = bar.add_task("cells", total=len(cells), completed=len(report.skipped), status="")
+            jobs = [(c, str(store.work_dir(c)), run_cell) for c in pending]
+            for outcome in executor.run(jobs) if pending else ():
+                cell = by_key[outcome.key]
+                store.write_outcome(cell, outcome)
+                (report.ran if outcome.ok else report.failed).append(cell.key)
+                if bar is not None:
+                    if not outcome.ok:
+                        last = outcome.error.strip().splitlines()[-1] if outcome.error.strip() else "?"
+                        bar.console.log(f"[red]cell {cell.label} failed[/red]: {last}")
+                    status = f"{len(report.failed)} failed" if report.failed else ""
+                    bar.update(task, advance=1, status=status)
+    finally:
+        if own:
+            executor.close()
+    report.failed += previously_failed
+    report.tables = store.consolidate(cells, table_format)
+    report.wall_s = time.perf_counter() - start
+    return report
+

@@ -1,0 +1,274 @@
+"""Link budget: received power (paper Eq. 8), SIR / SINR (Eq. 9), rate (Eq. 10), and the batched budget.
+
+Arrays are [..., n_uav, n_bs]; interference is summed in mW over the other BSs on the last axis.
+``link_budget`` (numba kernel in ``skylane.radio.fast``) is the per-slot hot path of the environment;
+``link_budget_reference`` composes the public NumPy functions and is the ground truth it is tested against.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import NamedTuple
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from skylane.radio.antenna import (
+    A_MAX_DB,
+    AF_FLOOR_DB,
+    G_MAX_DBI,
+    PHI_3DB_RAD,
+    SLA_V_DB,
+    THETA_3DB_RAD,
+    sector_gain_db,
+)
+from skylane.radio.channel import (
+    LOS_FLOORED_BY_FSPL,
+    NLOS_FLOORED_BY_LOS,
+    SCENARIOS,
+    check_altitude,
+    excess_pathloss_db,
+    fspl_intercept_db,
+    los_breakpoints,
+    los_probability,
+    mean_pathloss_db,
+    pathloss_coefficients,
+    shadowing_sigma_db,
+    shadowing_sigmas_db,
+)
+from skylane.radio.geometry import D3D_MIN_M, link_geometry
+
+# With no interferer (a single BS) and no noise, Eq. 9 is +inf. skylane caps every SIR at 60 dB: far above
+# anything an interference-limited layout produces (best SIR about -5 dB with 15 BSs) and above the
+# ~30 dB where practical modulation saturates, so the cap never decides a comparison between real links.
+SIR_CAP_DB = 60.0
+THERMAL_NOISE_DBM_PER_HZ = -174.0
+PATHLOSS_MODELS: tuple[str, ...] = ("mean", "excess")
+LOS_MODES: tuple[str, ...] = ("mean", "random")
+
+
+@dataclass(frozen=True)
+class RadioParams:
+    """Radio parameters of the link budget (SPEC sections 3-4); degrees only in ``tilt_deg``."""
+
+    scenario: str = "uma-av"  # 3GPP TR 36.777 scenario, one of SCENARIOS
+    fc_ghz: float = 2.1  # carrier frequency
+    h_bs_m: float = 0.0  # BS antenna height (the paper's 0 m; 25 m is TR 36.777 UMa)
+    tx_power_dbm: float = 40.0  # P_T of every BS (Eq. 8)
+    n_elements: int = 8  # elements of each sector's vertical ULA (Eq. 4)
+    tilt_deg: float = 10.0  # electrical down-tilt, main lobe this far below the horizon
+    bandwidth_hz: float = 10e6  # W of Eq. 10
+    pathloss: str = "mean"  # "mean" (Eq. 7, TR 36.777 Table B-2) | "excess" (FSPL + eta)
+    los_mode: str = "mean"  # "mean": weight by P_LoS | "random": draw the LoS state per link and slot
+    shadowing: bool = False  # add log-normal shadowing with the TR 36.777 sigma
+    noise: bool = False  # SINR with thermal noise instead of the paper's SIR
+    noise_figure_db: float = 9.0  # UAV receiver noise figure when ``noise``
+    eta_los_db: float = 1.0  # excess loss of a LoS link ("excess" model)
+    eta_nlos_db: float = 20.0  # excess loss of an NLoS link ("excess" model)
+
+    def __post_init__(self) -> None:
+        choices = {"scenario": SCENARIOS, "pathloss": PATHLOSS_MODELS, "los_mode": LOS_MODES}
+        for name, allowed in choices.items():
+            if getattr(self, name) not in allowed:
+                raise ValueError(f"radio.{name} = {getattr(self, name)!r} is not one of {allowed}")
+        for name in ("fc_ghz", "bandwidth_hz"):
+            if not getattr(self, name) > 0.0:
+                raise ValueError(f"radio.{name} = {getattr(self, name)!r} must be > 0")
+        if not self.h_bs_m >= 0.0:
+            raise ValueError(f"radio.h_bs_m = {self.h_bs_m!r} must be >= 0")
+        if int(self.n_elements) != self.n_elements or self.n_elements < 1:
+            raise ValueError(f"radio.n_elements = {self.n_elements!r} must be an integer >= 1")
+        if not -90.0 <= self.tilt_deg <= 90.0:
+            raise ValueError(f"radio.tilt_deg = {self.tilt_deg!r} must be in [-90, 90]")
+
+    @property
+    def tilt_rad(self) -> float:
+        return math.radians(self.tilt_deg)
+
+    @property
+    def noise_dbm(self) -> float | None:
+        """Receiver noise power of the SINR option, or None for the paper's SIR."""
+        return noise_power_dbm(self.bandwidth_hz, self.noise_figure_db) if self.noise else None
+
+
+def noise_power_dbm(bandwidth_hz: float, noise_figure_db: float = 9.0) -> float:
+    """Thermal noise -174 dBm/Hz + 10 log W + noise figure (SPEC section 4 SINR option), in dBm."""
+    return THERMAL_NOISE_DBM_PER_HZ + 10.0 * math.log10(bandwidth_hz) + noise_figure_db
+
+
+def received_power_dbm(
+    tx_power_dbm: ArrayLike, gain_db: ArrayLike, pathloss_db: ArrayLike
+) -> NDArray[np.float64]:
+    """P_ik = P_T + G_ik - L_ik in dBm (paper Eq. 8; G from TR 38.901 Table 7.3-1, L from TR 36.777 B-2).
+
+    Noise enters in ``sir_db`` (SINR option), not here.
+    """
+    return np.asarray(tx_power_dbm, dtype=np.float64) + np.asarray(gain_db) - np.asarray(pathloss_db)
+
+
+def sir_db(rx_dbm: ArrayLike, noise_dbm: float | None = None) -> NDArray[np.float64]:
+    """SIR_ik = P_ik / sum_{j != i} P_jk in dB, summed in mW over the last axis (paper Eq. 9).
+
+    With ``noise_dbm`` the noise power is added to the denominator (SINR). Capped at ``SIR_CAP_DB``, which
+    is also the value when there is nothing in the denominator (one BS, no noise).
+    """
+    rx = np.asarray(rx_dbm, dtype=np.float64)
+    rx_mw = 10.0 ** (rx / 10.0)
+    total = rx_mw.sum(axis=-1, keepdims=True)
+    if noise_dbm is not None:
+        total = total + 10.0 ** (noise_dbm / 10.0)
+    # total - own instead of an explicit sum over j != i: O(B) instead of O(B^2); its rounding error is
+    # relative to the total, so it stays below 1e-9 dB for every SIR under the cap.
+    interference = total - rx_mw
+    positive = interference > 0.0
+    ratio_db = rx - 10.0 * np.log10(np.where(positive, interference, 1.0))
+    return np.where(positive, np.minimum(ratio_db, SIR_CAP_DB), SIR_CAP_DB)
+
+
+def rate_bps(sir_db: ArrayLike, bandwidth_hz: float) -> NDArray[np.float64]:
+    """Achievable rate R_ik = W log2(1 + SIR_ik) in bit/s (paper Eq. 10), SIR given in dB."""
+    return bandwidth_hz * np.log2(1.0 + 10.0 ** (np.asarray(sir_db, dtype=np.float64) / 10.0))
+
+
+def normalised_rate(sir_db: ArrayLike, sir_ref_db: float = 5.0) -> NDArray[np.float64]:
+    """R~ = min(1, log2(1 + SIR) / log2(1 + SIR_ref)), the rate scaled for rewards (SPEC section 4)."""
+    spectral = np.log2(1.0 + 10.0 ** (np.asarray(sir_db, dtype=np.float64) / 10.0))
+    return np.minimum(1.0, spectral / math.log2(1.0 + 10.0 ** (sir_ref_db / 10.0)))
+
+
+class LinkBudget(NamedTuple):
+    """Per-slot radio state of every UAV-BS link, each field [E, n_uav, n_bs]."""
+
+    d2d_m: NDArray[np.float64]
+    d3d_m: NDArray[np.float64]
+    rx_dbm: NDArray[np.float64]
+    sir_db: NDArray[np.float64]
+    rate_bps: NDArray[np.float64]
+
+
+def _required_draws(
+    params: RadioParams, shape: tuple[int, ...], los_u: ArrayLike | None, shadow_n: ArrayLike | None
+):
+    """Check the random draws that ``params`` needs; both are ignored where unused."""
+    draws = {}
+    for name, needed, value in (
+        ("los_u", params.los_mode == "random", los_u),
+        ("shadow_n", params.shadowing, shadow_n),
+    ):
+        if not needed:
+            draws[name] = None
+            continue
+        if value is None:
+            raise ValueError(f"{name} draws of shape {shape} are required by these RadioParams")
+        arr = np.asarray(value, dtype=np.float64)
+        if arr.shape != shape:
+            raise ValueError(f"{name} must have shape {shape} (leading..., n_uav, n_bs), got {arr.shape}")
+        draws[name] = arr
+    return draws["los_u"], draws["shadow_n"]
+
+
+def link_budget_reference(
+    params: RadioParams,
+    bs_xy: ArrayLike,
+    uav_xyz: ArrayLike,
+    los_u: ArrayLike | None = None,
+    shadow_n: ArrayLike | None = None,
+) -> LinkBudget:
+    """Eqs. 5-10 for every link with the public NumPy functions (the ground truth of ``link_budget``).
+
+    Same contract as ``link_budget``.
+    """
+    uav = np.asarray(uav_xyz, dtype=np.float64)
+    check_altitude(params.scenario, uav[..., 2])
+    geo = link_geometry(bs_xy, params.h_bs_m, uav)
+    los_u, shadow_n = _required_draws(params, geo.d2d_m.shape, los_u, shadow_n)
+    h = np.broadcast_to(uav[..., :, None, 2], geo.d2d_m.shape)
+    args = (geo.d2d_m, h, params.h_bs_m, params.fc_ghz)
+    p_los = los_probability(params.scenario, geo.d2d_m, h)
+    # The LoS weight: P_LoS (mean model, Eq. 7) or the drawn state (LoS iff u < P_LoS).
+    weight = p_los if los_u is None else (los_u < p_los).astype(np.float64)
+    if params.pathloss == "mean":
+        loss = mean_pathloss_db(params.scenario, *args, p_los=weight)
+    else:
+        loss = excess_pathloss_db(
+            *args,
+            scenario=params.scenario,
+            eta_los_db=params.eta_los_db,
+            eta_nlos_db=params.eta_nlos_db,
+            p_los=weight,
+        )
+    if shadow_n is not None:
+        loss = loss + shadowing_sigma_db(params.scenario, h, weight) * shadow_n
+    gain = sector_gain_db(geo.elevation_rad, geo.azimuth_rad, params.n_elements, params.tilt_rad)
+    rx = received_power_dbm(params.tx_power_dbm, gain, loss)
+    sir = sir_db(rx, params.noise_dbm)
+    return LinkBudget(geo.d2d_m, geo.d3d_m, rx, sir, rate_bps(sir, params.bandwidth_hz))
+
+
+def link_budget(
+    params: RadioParams,
+    bs_xy: ArrayLike,
+    uav_xyz: ArrayLike,
+    los_u: ArrayLike | None = None,
+    shadow_n: ArrayLike | None = None,
+) -> LinkBudget:
+    """The whole link budget (paper Eqs. 5-10) of every UAV-BS pair in one numba pass.
+
+    ``bs_xy`` [..., n_bs, 2] and ``uav_xyz`` [..., n_uav, 3] (leading shapes broadcast, e.g. one fixed
+    layout [n_bs, 2] for all envs); fields of the result are [..., n_uav, n_bs]. ``los_u`` (uniform(0, 1),
+    used iff ``los_mode == "random"``: LoS iff u < P_LoS) and ``shadow_n`` (standard normal, used iff
+    ``shadowing``; scaled by ``shadowing_sigma_db``) are the caller's draws of that shape; nothing is drawn
+    here.
+    """
+    from skylane.radio.fast import link_budget_kernel  # deferred: numba loads its cache on first use only
+
+    bs = np.asarray(bs_xy, dtype=np.float64)
+    uav = np.asarray(uav_xyz, dtype=np.float64)
+    if bs.ndim < 2 or bs.shape[-1] != 2 or uav.ndim < 2 or uav.shape[-1] != 3:
+        raise ValueError(
+            f"bs_xy must be [..., n_bs, 2] and uav_xyz [..., n_uav, 3], got {bs.shape} and {uav.shape}"
+        )
+    lead = np.broadcast_shapes(bs.shape[:-2], uav.shape[:-2])
+    n_bs, n_uav = bs.shape[-2], uav.shape[-2]
+    shape = (*lead, n_uav, n_bs)
+    los_u, shadow_n = _required_draws(params, shape, los_u, shadow_n)
+    n_env = math.prod(lead)
+    rows = (n_env * n_uav, n_bs)  # the kernel works on (env, UAV) rows
+    bs = np.ascontiguousarray(np.broadcast_to(bs, (*lead, n_bs, 2)).reshape(n_env, n_bs, 2))
+    uav = np.ascontiguousarray(np.broadcast_to(uav, (*lead, n_uav, 3)).reshape(rows[0], 3))
+    h = np.ascontiguousarray(uav[:, 2])
+    # Height-only terms of Tables B-1 / B-2 / shadowing, once per UAV (they are the same for every BS).
+    d1, p1 = los_breakpoints(params.scenario, h)
+    coef = pathloss_coefficients(params.scenario, h, params.fc_ghz)
+    sigmas = shadowing_sigmas_db(params.scenario, h)
+    unused = np.empty((0, 0))
+    noise_dbm = params.noise_dbm
+    out = [np.empty(rows) for _ in LinkBudget._fields]
+    link_budget_kernel(
+        bs,
+        float(params.h_bs_m),
+        uav,
+        np.repeat(np.arange(n_env), n_uav),
+        d1,
+        1.0 / p1,
+        *(np.ascontiguousarray(c) for c in coef),
+        sigmas.los_db**2,
+        sigmas.nlos_db**2,
+        float(fspl_intercept_db(params.fc_ghz)),
+        LOS_FLOORED_BY_FSPL[params.scenario],
+        NLOS_FLOORED_BY_LOS[params.scenario],
+        params.pathloss == "excess",
+        float(params.eta_los_db),
+        float(params.eta_nlos_db),
+        unused if los_u is None else np.ascontiguousarray(los_u.reshape(rows)),
+        unused if shadow_n is None else np.ascontiguousarray(shadow_n.reshape(rows)),
+        float(params.tx_power_dbm),
+        int(params.n_elements),
+        math.sin(params.tilt_rad),
+        0.0 if noise_dbm is None else 10.0 ** (noise_dbm / 10.0),
+        float(params.bandwidth_hz),
+        (G_MAX_DBI, THETA_3DB_RAD, PHI_3DB_RAD, SLA_V_DB, A_MAX_DB, AF_FLOOR_DB, SIR_CAP_DB, D3D_MIN_M),
+        *out,
+    )
+    return LinkBudget(*(a.reshape(shape) for a in out))

@@ -1,0 +1,124 @@
+"""Speed of the traffic engine in vehicle-substeps per second, and of highway-env on the same scenario."""
+
+from __future__ import annotations
+
+import time
+
+import numpy as np
+
+from .engine import step_slot
+from .hwenv import build_road, highway_env_available
+from .meta_actions import apply_meta_actions
+from .params import TrafficParams
+from .spawn import spawn_env
+from .state import TrafficState
+
+
+def _scenario(
+    params: TrafficParams, n_envs: int, n_controlled: int, n_background: int, slots: int, seed: int, actions: str
+) -> tuple[TrafficState, list[dict[str, np.ndarray]], np.ndarray]:
+    """Spawned state (SPEC defaults: x in [300, 500] m, 10 m/s) and the per-slot meta-actions of every env."""
+    n_vehicles = n_controlled + n_background
+    state = TrafficState.empty(n_envs, n_vehicles)
+    seeds = np.random.SeedSequence(seed).spawn(n_envs + 1)
+    spawned = []
+    for e in range(n_envs):
+        arrays = spawn_env(params, np.random.default_rng(seeds[e]), n_controlled, n_background)
+        state.write_env(e, arrays, params)
+        spawned.append(arrays)
+    meta = np.full((slots, n_envs, n_vehicles), -1, dtype=np.int64)
+    if actions == "random":
+        meta[:, :, :n_controlled] = np.random.default_rng(seeds[-1]).integers(0, 5, (slots, n_envs, n_controlled))
+    elif actions == "idle":
+        meta[:, :, :n_controlled] = 1
+    else:
+        raise ValueError(f"actions = {actions!r}: allowed 'random' or 'idle'")
+    return state, spawned, meta
+
+
+def _time_skylane(state: TrafficState, params: TrafficParams, meta: np.ndarray) -> float:
+    start = time.perf_counter()
+    for slot in range(meta.shape[0]):
+        apply_meta_actions(state, params, meta[slot])
+        step_slot(state, params)
+    return time.perf_counter() - start
+
+
+def _time_highway_env(params: TrafficParams, spawned: list[dict[str, np.ndarray]], meta: np.ndarray) -> float:
+    """highway-env's ``Road.act`` / ``Road.step`` on the same initial vehicles and meta-actions."""
+    from .hwenv import ACTION_NAMES
+
+    elapsed = 0.0
+    dt = params.dt
+    for e, arrays in enumerate(spawned):
+        vehicles = [
+            {
+                "lane": int(arrays["lane"][k]),
+                "x": float(arrays["x"][k]),
+                "speed": float(arrays["speed"][k]),
+                "target_speed": float(arrays["target_speed"][k]),
+                "timer": float(arrays["timer"][k]),
+                "controlled": bool(arrays["controlled"][k]),
+            }
+            for k in range(arrays["x"].size)
+        ]
+        road, controlled = build_road(
+            params.lanes_count, vehicles, params.lane_width, params.speed_limit, target_speeds=params.target_speeds
+        )
+        start = time.perf_counter()
+        for slot in range(meta.shape[0]):
+            for vehicle, action in zip(controlled, meta[slot, e], strict=False):
+                vehicle.act(ACTION_NAMES[int(action)])
+            for _ in range(params.substeps_per_slot):
+                road.act()
+                road.step(dt)
+        elapsed += time.perf_counter() - start
+    return elapsed
+
+
+def measure_traffic(
+    n_envs: int = 4096,
+    n_controlled: int = 5,
+    n_background: int = 5,
+    slots: int = 10,
+    seed: int = 0,
+    actions: str = "random",
+    highway_env_envs: int = 4,
+    single_env_slots: int = 2000,
+) -> dict[str, float]:
+    """Vehicle-substeps per second of :func:`step_slot` (with :func:`apply_meta_actions`), single-threaded.
+
+    The scenario is SPEC section 2's start (``spawn_env`` defaults) with ``n_controlled`` UAVs taking uniformly
+    random meta-actions (``actions="random"``) or IDLE, and ``n_background`` IDM/MOBIL UAVs. Compilation is
+    excluded (one warm-up slot). Also reports the slot rate of a single environment copy (per-call overhead)
+    and, when highway-env is importable, its rate on ``highway_env_envs`` copies of the same scenario (same
+    initial vehicles and actions) and the ratio.
+    """
+    params = TrafficParams()
+    n_vehicles = n_controlled + n_background
+    substeps = params.substeps_per_slot
+    state, spawned, meta = _scenario(params, n_envs, n_controlled, n_background, slots, seed, actions)
+    warm = state.copy()
+    _time_skylane(warm, params, meta[:1])
+    elapsed = _time_skylane(state, params, meta)
+    result: dict[str, float] = {
+        "n_envs": n_envs,
+        "n_vehicles": n_vehicles,
+        "slots": slots,
+        "traffic_seconds": elapsed,
+        "traffic_vehicle_substeps_per_s": n_envs * n_vehicles * substeps * slots / elapsed,
+        "crashed_fraction": float(state.crashed.mean()),
+    }
+
+    single, _, single_meta = _scenario(params, 1, n_controlled, n_background, single_env_slots, seed, actions)
+    single_elapsed = _time_skylane(single, params, single_meta)
+    result["single_env_slots_per_s"] = single_env_slots / single_elapsed
+    result["single_env_us_per_slot"] = 1e6 * single_elapsed / single_env_slots
+
+    if highway_env_envs > 0 and highway_env_available():
+        hw_envs = min(highway_env_envs, n_envs)
+        hw_elapsed = _time_highway_env(params, spawned[:hw_envs], meta[:, :hw_envs])
+        hw_rate = hw_envs * n_vehicles * substeps * slots / hw_elapsed
+        result["highway_env_vehicle_substeps_per_s"] = hw_rate
+        result["ratio"] = result["traffic_vehicle_substeps_per_s"] / hw_rate
+    return result

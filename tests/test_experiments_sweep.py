@@ -1,0 +1,126 @@
+"""Sweeps (skylane.experiments.sweep/store/executors): resume, failures, retries, atomic writes, executors."""
+
+from __future__ import annotations
+
+import json
+import os
+
+import pytest
+from experiments_fakes import FAIL_FLAG, fake_run, flaky_run
+
+from skylane.config import atomic_write_text
+from skylane.experiments import store as store_module
+from skylane.experiments.executors import InlineExecutor, LocalExecutor
+from skylane.experiments.grid import GridSpec
+from skylane.experiments.store import CellOutcome, ResultStore, read_rows
+from skylane.experiments.sweep import run_sweep
+
+SPEC = GridSpec(algos=("bddqn", "ddqn", "sdb"), target_speeds=(10.0,), n_bs=(15,), seeds=(0, 1), episodes=6,
+                eval_episodes=3)  # fmt: skip
+
+
+def counting(calls):
+    def run(cell, work_dir):
+        calls.append(cell.label)
+        return fake_run(cell, work_dir)
+
+    return run
+
+
+def test_sweep_writes_tidy_tables_and_resume_skips_finished_cells(tmp_path):
+    calls: list[str] = []
+    cells = SPEC.cells()
+    report = run_sweep(cells, tmp_path, run_cell=counting(calls), executor=InlineExecutor(), progress=False)
+    assert report.ok and len(report.ran) == 6 and sorted(calls) == sorted(c.label for c in cells)
+    train = read_rows(report.tables["train"])
+    evals = read_rows(report.tables["eval"])
+    # one row per (cell, episode): 2 learned algos x 2 seeds x 6 episodes; 6 cells x 3 evaluation episodes
+    assert len(train) == 2 * 2 * 6 and len(evals) == 6 * 3
+    assert {"cell", "algo", "target_speed", "n_bs", "seed", "episode", "transport_return"} <= set(train[0])
+    assert sorted({r["episode"] for r in evals}) == [0, 1, 2]
+
+    calls.clear()
+    again = run_sweep(cells, tmp_path, run_cell=counting(calls), executor=InlineExecutor(), progress=False)
+    assert calls == [] and len(again.skipped) == 6 and not again.ran
+    assert read_rows(again.tables["eval"]) == evals
+
+    # a lost result (a cell killed before its result.json) is the only cell that runs again
+    lost = cells[2]
+    (ResultStore(tmp_path).cell_dir(lost) / "result.json").unlink()
+    run_sweep(cells, tmp_path, run_cell=counting(calls), executor=InlineExecutor(), progress=False)
+    assert calls == [lost.label]
+
+
+def test_failing_cell_is_recorded_and_retried(tmp_path):
+    cells = SPEC.cells()
+    (tmp_path / FAIL_FLAG).write_text("")
+    report = run_sweep(cells, tmp_path, run_cell=flaky_run, executor=InlineExecutor(), progress=False)
+    store = ResultStore(tmp_path)
+    ddqn = [c for c in cells if c.algo == "ddqn"]
+    assert sorted(report.failed) == sorted(c.key for c in ddqn) and len(report.ran) == 4
+    failure = store.read_failure(ddqn[0])
+    assert failure["status"] == "failed" and "RuntimeError: ddqn exploded on purpose" in failure["error"]
+    assert "Traceback (most recent call last)" in failure["error"] and "flaky_run" in failure["error"]
+    assert not store.is_done(ddqn[0]) and store.is_failed(ddqn[0])
+
+    # without --retry-failed the failures are reported, not re-run
+    (tmp_path / FAIL_FLAG).unlink()
+    again = run_sweep(cells, tmp_path, run_cell=flaky_run, executor=InlineExecutor(), progress=False)
+    assert not again.ran and sorted(again.failed) == sorted(report.failed)
+
+    retried = run_sweep(cells, tmp_path, run_cell=flaky_run, executor=InlineExecutor(), retry_failed=True,
+                        progress=False)  # fmt: skip
+    assert retried.ok and sorted(retried.ran) == sorted(c.key for c in ddqn)
+    assert store.is_done(ddqn[0]) and not (store.cell_dir(ddqn[0]) / "failed.json").exists()
+    assert len(read_rows(retried.tables["eval"])) == 6 * 3
+
+
+def test_atomic_write_keeps_the_old_file_when_interrupted(tmp_path, monkeypatch):
+    target = tmp_path / "result.json"
+    atomic_write_text(target, "old")
+
+    def crash(src, dst):
+        raise KeyboardInterrupt  # killed between writing the temporary file and moving it into place
+
+    monkeypatch.setattr(os, "replace", crash)
+    with pytest.raises(KeyboardInterrupt):
+        atomic_write_text(target, "new")
+    assert target.read_text() == "old" and [p.name for p in tmp_path.iterdir()] == ["result.json"]
+
+
+def test_result_json_is_written_last(tmp_path, monkeypatch):
+    cell = SPEC.cells()[0]
+    store = ResultStore(tmp_path)
+    outcome = CellOutcome(cell.key, True, 1.0, [{"a": 1}], [{"a": 2}], {"x": 1.0})
+    real = store_module.atomic_write_text
+
+    def fail_on_eval(path, text):
+        if path.name == "eval.csv":
+            raise OSError("disk full")
+        return real(path, text)
+
+    monkeypatch.setattr(store_module, "atomic_write_text", fail_on_eval)
+    with pytest.raises(OSError):
+        store.write_outcome(cell, outcome)
+    assert not store.is_done(cell)  # train.csv is there, but without result.json the cell is pending
+    assert store.pending([cell]) == [cell]
+    monkeypatch.setattr(store_module, "atomic_write_text", real)
+    store.write_outcome(cell, outcome)
+    assert store.is_done(cell) and json.loads((store.cell_dir(cell) / "result.json").read_text())["summary"] == {
+        "x": 1.0
+    }
+
+
+def test_local_process_executor_runs_cells_in_spawned_workers(tmp_path):
+    cells = GridSpec(algos=("bdqn", "ddqn"), seeds=(0, 1), episodes=3, eval_episodes=2).cells()
+    (tmp_path / FAIL_FLAG).write_text("")
+    executor = LocalExecutor(workers=2)
+    try:
+        report = run_sweep(cells, tmp_path, run_cell=flaky_run, executor=executor, progress=False)
+    finally:
+        executor.close()
+    assert len(report.ran) == 2 and len(report.failed) == 2  # the ddqn cells raise inside their worker
+    store = ResultStore(tmp_path)
+    hosts = {store.read_result(c)["host"].split(":")[1] for c in cells if store.is_done(c)}
+    assert str(os.getpid()) not in hosts  # ran in other processes
+    assert "ddqn exploded" in store.read_failure([c for c in cells if c.algo == "ddqn"][0])["error"]
