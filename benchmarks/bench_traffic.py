@@ -1,6 +1,6 @@
 """Benchmark of skylane's traffic engine vs highway-env (issue 3): vehicle-substeps per second, one core.
 
-    python benchmarks/bench_traffic.py [--n-envs 4096] [--slots 10] [--actions random|idle]
+python benchmarks/bench_traffic.py [--n-envs 4096] [--slots 10] [--actions random|idle]
 """
 
 from __future__ import annotations
@@ -13,9 +13,9 @@ os.environ.setdefault("OMP_NUM_THREADS", "1")
 os.environ.setdefault("MKL_NUM_THREADS", "1")
 os.environ.setdefault("NUMBA_NUM_THREADS", "1")
 
-import argparse  # noqa: E402
+import argparse
 
-from skylane.traffic.benchmark import measure_traffic  # noqa: E402
+from skylane.traffic.benchmark import measure_traffic
 
 
 def main() -> None:

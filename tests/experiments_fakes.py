@@ -1,7 +1,7 @@
 """Fake cell runners for the experiment tests: SPEC.md section 8 metrics with known trends, no learning.
 
-Module-level functions, so that spawned worker processes and Ray tasks can import them by name (the tests folder
-is on the driver's sys.path, which spawned children inherit).
+Module-level functions, so that spawned worker processes and Ray tasks can import them by name (the tests
+folder is on the driver's sys.path, which spawned children inherit).
 """
 
 from __future__ import annotations
@@ -20,7 +20,9 @@ FAIL_FLAG = "FAIL_DDQN"  # a file of this name in the results folder makes every
 
 
 def _rng(cell: Cell) -> np.random.Generator:
-    return np.random.default_rng([cell.seed, zlib.crc32(cell.algo.encode()), cell.n_bs, int(cell.target_speed)])
+    return np.random.default_rng(
+        [cell.seed, zlib.crc32(cell.algo.encode()), cell.n_bs, int(cell.target_speed)]
+    )
 
 
 def _row(level: float, progress: float, rng: np.random.Generator, cell: Cell) -> dict[str, float]:
@@ -52,3 +54,12 @@ def flaky_run(cell: Cell, work_dir: Path) -> CellRun:
     if cell.algo == "ddqn" and (root / FAIL_FLAG).exists():
         raise RuntimeError("ddqn exploded on purpose")
     return fake_run(cell, work_dir)
+
+
+def real_or_fail(cell: Cell, work_dir: Path) -> CellRun:
+    """The real train-then-evaluate cell, except that ddqn cells raise (a failure inside a worker process)."""
+    from skylane.experiments.runner import train_and_evaluate
+
+    if cell.algo == "ddqn":
+        raise RuntimeError("ddqn exploded on purpose")
+    return train_and_evaluate(cell, work_dir)

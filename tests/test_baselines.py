@@ -24,7 +24,7 @@ def _picked(core, actions, table):
 
 def test_sdb_takes_the_nearest_candidate(core):
     actions, autopilot = make_policy("sdb").act(core, None, core.action_mask())
-    bs, dist = _picked(core, actions, core.d3d_m)
+    _bs, dist = _picked(core, actions, core.d3d_m)
     for e in range(3):
         for k in range(5):
             cands = core.cand[e, k][core.cand[e, k] >= 0]
@@ -48,13 +48,16 @@ def test_vacancy_is_respected():
     core.step(make_policy("sdb").act(core, None, core.action_mask())[0])
     actions, _ = make_policy("sdb").act(core, None, core.action_mask())
     bs = np.take_along_axis(core.cand, actions[..., 1:2], axis=2)[0, :, 0]
+
     def vacant(k, i):
         return core.load[0, i] == 0 or core.serving[0, k] == i
 
     checked = 0
     for k in range(5):
         cands = [i for i in core.cand[0, k] if i >= 0]
-        if any(vacant(k, i) for i in cands):  # a BS full with another UAV is never the pick while one has room
+        if any(
+            vacant(k, i) for i in cands
+        ):  # a BS full with another UAV is never the pick while one has room
             assert vacant(k, bs[k])
             checked += 1
     assert checked > 0

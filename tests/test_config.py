@@ -33,8 +33,13 @@ def test_defaults_are_spec_defaults():
 def test_toml_round_trip(tmp_path):
     cfg = with_overrides(
         SkylaneConfig(),
-        {"bs.n_bs": 7, "bs.layout": "fixed", "bs.positions_m": [[float(i), 10.0] for i in range(7)],
-         "highway.lane_altitudes_m": [60.0, 70.0, 80.0, 90.0, 100.0], "agent.dueling": "mean"},
+        {
+            "bs.n_bs": 7,
+            "bs.layout": "fixed",
+            "bs.positions_m": [[float(i), 10.0] for i in range(7)],
+            "highway.lane_altitudes_m": [60.0, 70.0, 80.0, 90.0, 100.0],
+            "agent.dueling": "mean",
+        },
     )
     path = save_config(cfg, tmp_path / "cfg.toml")
     assert load_config(path) == cfg
@@ -63,7 +68,11 @@ def test_partial_file_takes_defaults(tmp_path):
         ("[agent]\nlr = 0.0\n", "agent.lr", "(0.0, 1.0]"),  # open lower bound
         ("[uavs]\ntarget_speeds = [10.0, 5.0]\n", "uavs.target_speeds", "increasing"),
         ("[highway]\nlane_altitudes_m = [100.0, 90.0]\n", "highway.lane_altitudes_m", "lanes_count = 5"),
-        ("[episode]\nsimulation_frequency = 10\npolicy_frequency = 3\n", "episode.simulation_frequency", "multiple"),
+        (
+            "[episode]\nsimulation_frequency = 10\npolicy_frequency = 3\n",
+            "episode.simulation_frequency",
+            "multiple",
+        ),
         ("[bs]\nlayout = 'fixed'\n", "bs.positions_m", "n_bs = 15"),
         ("[bs]\nn_bs = 1\nlayout = 'fixed'\npositions_m = [[2500.0, 10.0]]\n", "bs.positions_m[0]", "inside"),
         ("bs = 3\n", "bs", "a table"),

@@ -36,8 +36,16 @@ def test_reset_shapes_and_bounds():
 
 @pytest.mark.parametrize(
     "overrides",
-    [{}, {"radio.los_mode": "random", "radio.shadowing": True, "uavs.n_background": 3, "uavs.n_uavs": 7,
-          "association.quota": 2}],
+    [
+        {},
+        {
+            "radio.los_mode": "random",
+            "radio.shadowing": True,
+            "uavs.n_background": 3,
+            "uavs.n_uavs": 7,
+            "association.quota": 2,
+        },
+    ],
 )
 def test_same_seed_same_episodes(overrides):
     cfg = with_overrides(SkylaneConfig(), overrides)
@@ -52,8 +60,8 @@ def test_env_copies_are_independent_of_the_batch_size():
     # env copy e of a batch of 3 replays copy e of a batch of 2: one generator per copy, no shared stream
     cfg = with_overrides(SkylaneConfig(), {"radio.los_mode": "random"})
     big, small = AerialHighwayCore(cfg, n_envs=3), AerialHighwayCore(cfg, n_envs=2)
-    ob, mb = big.reset(seed=5)
-    os_, ms = small.reset(seed=5)
+    ob, _mb = big.reset(seed=5)
+    os_, _ms = small.reset(seed=5)
     np.testing.assert_array_equal(ob[:2], os_)
     for _ in range(10):
         act = np.ones((3, 5, 2), dtype=np.int64) * np.array([1, 0])
@@ -64,20 +72,32 @@ def test_env_copies_are_independent_of_the_batch_size():
 
 @settings(max_examples=12, deadline=None, suppress_health_check=[HealthCheck.too_slow])
 @given(
-    n_uavs=st.integers(1, 8), n_bs=st.integers(1, 20), quota=st.integers(1, 5), n_rf=st.integers(1, 6),
-    lanes=st.integers(1, 5), n_background=st.integers(0, 3), speed=st.sampled_from([5.0, 10.0, 20.0]),
+    n_uavs=st.integers(1, 8),
+    n_bs=st.integers(1, 20),
+    quota=st.integers(1, 5),
+    n_rf=st.integers(1, 6),
+    lanes=st.integers(1, 5),
+    n_background=st.integers(0, 3),
+    speed=st.sampled_from([5.0, 10.0, 20.0]),
     seed=st.integers(0, 2**16),
 )
 def test_invariants_over_random_episodes(n_uavs, n_bs, quota, n_rf, lanes, n_background, speed, seed):
     cfg = with_overrides(
         SkylaneConfig(),
-        {"uavs.n_uavs": n_uavs, "bs.n_bs": n_bs, "association.quota": quota, "association.n_rf": n_rf,
-         "highway.lanes_count": lanes, "uavs.n_background": n_background, "uavs.target_speed": speed,
-         "episode.duration": 25},
+        {
+            "uavs.n_uavs": n_uavs,
+            "bs.n_bs": n_bs,
+            "association.quota": quota,
+            "association.n_rf": n_rf,
+            "highway.lanes_count": lanes,
+            "uavs.n_background": n_background,
+            "uavs.target_speed": speed,
+            "episode.duration": 25,
+        },
     )
     core = AerialHighwayCore(cfg, n_envs=2)
     rng = np.random.default_rng(seed)
-    obs, mask = core.reset(seed=seed)
+    _obs, mask = core.reset(seed=seed)
     history = [core.serving.copy()]
     handovers = np.zeros((2, n_uavs), dtype=np.int64)
     for _ in range(60):
@@ -120,9 +140,16 @@ def test_handover_where_the_weighted_rate_says():
     """One UAV flies past two BSs: it hands over exactly at the first slot where 0.9 R_B > R_A (Eqs. 11-12)."""
     cfg = with_overrides(
         SkylaneConfig(),
-        {"bs.n_bs": 2, "bs.layout": "fixed", "bs.positions_m": [[500.0, 400.0], [900.0, 400.0]],
-         "uavs.n_uavs": 1, "highway.lanes_count": 1, "uavs.target_speed": 20.0, "uavs.spawn_x_m": [300.0, 310.0],
-         "episode.duration": 40},
+        {
+            "bs.n_bs": 2,
+            "bs.layout": "fixed",
+            "bs.positions_m": [[500.0, 400.0], [900.0, 400.0]],
+            "uavs.n_uavs": 1,
+            "highway.lanes_count": 1,
+            "uavs.target_speed": 20.0,
+            "uavs.spawn_x_m": [300.0, 310.0],
+            "episode.duration": 40,
+        },
     )
     core = AerialHighwayCore(cfg, n_envs=1)
     core.reset(seed=0)
@@ -151,8 +178,14 @@ def test_handover_where_the_weighted_rate_says():
 def test_full_bs_refuses_a_sixth_uav():
     cfg = with_overrides(
         SkylaneConfig(),
-        {"bs.n_bs": 1, "bs.layout": "fixed", "bs.positions_m": [[400.0, 450.0]], "uavs.n_uavs": 6,
-         "association.n_rf": 1, "uavs.spawn_x_m": [300.0, 500.0]},
+        {
+            "bs.n_bs": 1,
+            "bs.layout": "fixed",
+            "bs.positions_m": [[400.0, 450.0]],
+            "uavs.n_uavs": 6,
+            "association.n_rf": 1,
+            "uavs.spawn_x_m": [300.0, 500.0],
+        },
     )
     core = AerialHighwayCore(cfg, n_envs=1)
     core.reset(seed=3)
@@ -162,7 +195,8 @@ def test_full_bs_refuses_a_sixth_uav():
 
 def test_masked_action_falls_back_to_the_best_vacant_candidate():
     cfg = with_overrides(
-        SkylaneConfig(), {"bs.n_bs": 1, "bs.layout": "fixed", "bs.positions_m": [[400.0, 450.0]], "uavs.n_uavs": 1}
+        SkylaneConfig(),
+        {"bs.n_bs": 1, "bs.layout": "fixed", "bs.positions_m": [[400.0, 450.0]], "uavs.n_uavs": 1},
     )
     core = AerialHighwayCore(cfg, n_envs=1)
     _, mask = core.reset(seed=0)
@@ -174,8 +208,8 @@ def test_masked_action_falls_back_to_the_best_vacant_candidate():
 def test_autoreset_and_episode_metrics():
     cfg = with_overrides(SkylaneConfig(), {"episode.duration": 5})
     core = AerialHighwayCore(cfg, n_envs=2)
-    _, mask = core.reset(seed=0)
-    for t in range(5):
+    _, _mask = core.reset(seed=0)
+    for _t in range(5):
         res = core.step(np.tile(np.array([1, 0]), (2, 5, 1)))
     assert res.episode_done.all() and len(res.episodes) == 2
     assert res.truncated[res.valid & ~res.terminated].all()

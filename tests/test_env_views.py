@@ -12,9 +12,9 @@ from pettingzoo.test.parallel_test import parallel_api_test
 
 import skylane
 from skylane.config import ConfigError, SkylaneConfig, with_overrides
-from skylane.env.core import AerialHighwayCore
+from skylane.env.core import AerialHighwayCore, check_actions
 from skylane.env.gym import AerialHighwayEnv, AerialHighwayVectorEnv
-from skylane.env.parallel import AerialHighwayParallelEnv, check_actions, resolve_config
+from skylane.env.parallel import AerialHighwayParallelEnv, resolve_config
 
 # Short episodes keep the suite fast; 8 slots are enough for collisions, handovers and the time limit.
 SHORT = with_overrides(SkylaneConfig(), {"episode.duration": 8})

@@ -16,8 +16,11 @@ def test_grid_expands_full_factorial_in_stable_order():
     cells = spec.cells()
     assert len(cells) == 2 * 2 * 2 * 3  # algorithms x speeds x BS counts x seeds
     assert [c.label for c in cells[:4]] == [
-        "bddqn-v10-bs5-s0", "bddqn-v10-bs5-s1", "bddqn-v10-bs5-s2", "bddqn-v10-bs15-s0",
-    ]  # fmt: skip
+        "bddqn-v10-bs5-s0",
+        "bddqn-v10-bs5-s1",
+        "bddqn-v10-bs5-s2",
+        "bddqn-v10-bs15-s0",
+    ]
     assert len({c.key for c in cells}) == len(cells)
     assert all(c.episodes == (7 if c.algo == "bddqn" else 0) for c in cells)  # baselines do not train
 
@@ -55,11 +58,23 @@ def test_unique_cells_drops_repeats():
 
 @pytest.mark.parametrize(
     "kwargs, match",
-    [({"algo": "ppo"}, "unknown"), ({"episodes": 0}, "at least 1"), ({"eval_episodes": 0}, "eval_episodes"),
-     ({"seed": EVAL_SEED_OFFSET}, "seed")],
-)  # fmt: skip
+    [
+        ({"algo": "ppo"}, "unknown"),
+        ({"episodes": 0}, "at least 1"),
+        ({"eval_episodes": 0}, "eval_episodes"),
+        ({"seed": EVAL_SEED_OFFSET}, "seed"),
+    ],
+)
 def test_bad_cells_fail_with_a_message(kwargs, match):
-    args = {"algo": "bddqn", "target_speed": 10.0, "n_bs": 15, "seed": 0, "episodes": 5, "eval_episodes": 5, **kwargs}
+    args = {
+        "algo": "bddqn",
+        "target_speed": 10.0,
+        "n_bs": 15,
+        "seed": 0,
+        "episodes": 5,
+        "eval_episodes": 5,
+        **kwargs,
+    }
     with pytest.raises(ValueError, match=match):
         Cell(**args)
 
@@ -79,9 +94,13 @@ def test_load_grid_from_toml(tmp_path):
 
 @pytest.mark.parametrize(
     "text, match",
-    [("[grid]\nalgo = ['bddqn']\n", "unknown \\[grid\\] key"), ("[gird]\n", "unknown table"),
-     ("[grid]\nalgos = ['ppo']\n", "unknown"), ("[config.agent]\nlr = -1\n", "agent.lr")],
-)  # fmt: skip
+    [
+        ("[grid]\nalgo = ['bddqn']\n", "unknown \\[grid\\] key"),
+        ("[gird]\n", "unknown table"),
+        ("[grid]\nalgos = ['ppo']\n", "unknown"),
+        ("[config.agent]\nlr = -1\n", "agent.lr"),
+    ],
+)
 def test_load_grid_rejects_typos_and_bad_values(tmp_path, text, match):
     (tmp_path / "g.toml").write_text(text)
     with pytest.raises(ValueError, match=match):

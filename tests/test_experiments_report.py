@@ -6,8 +6,8 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from experiments_fakes import fake_run
 
+from experiments_fakes import fake_run
 from skylane.experiments.grid import Cell
 from skylane.experiments.report import (
     FAILS,
@@ -34,9 +34,15 @@ def iv(point, lo, hi, n=5):
 
 @pytest.mark.parametrize(
     "ci, expected",
-    [(iv(1, 0.1, 2), HOLDS), (iv(-1, -2, -0.1), FAILS), (iv(0, 0, 0), FAILS), (iv(0.5, -0.1, 1), INCONCLUSIVE),
-     (iv(1, 0.1, 2, n=MIN_SEEDS - 1), INCONCLUSIVE), (iv(np.nan, np.nan, np.nan), INCONCLUSIVE)],
-)  # fmt: skip
+    [
+        (iv(1, 0.1, 2), HOLDS),
+        (iv(-1, -2, -0.1), FAILS),
+        (iv(0, 0, 0), FAILS),
+        (iv(0.5, -0.1, 1), INCONCLUSIVE),
+        (iv(1, 0.1, 2, n=MIN_SEEDS - 1), INCONCLUSIVE),
+        (iv(np.nan, np.nan, np.nan), INCONCLUSIVE),
+    ],
+)
 def test_direction_rule(ci, expected):
     assert verdict_positive(ci) == expected
 
@@ -49,7 +55,9 @@ def test_bound_band_and_magnitude_rules():
     assert verdict_within(iv(0.2, 0.1, 0.3), -0.05, 0.05) == FAILS
     assert verdict_within(iv(0.05, 0.0, 0.1), -0.05, 0.05) == INCONCLUSIVE
     assert verdict_matches(iv(0.15, 0.1, 0.2), 0.167) == HOLDS
-    assert verdict_matches(iv(0.30, 0.25, 0.35), 0.167) == FAILS  # a bigger gain than the paper's is not its number
+    assert (
+        verdict_matches(iv(0.30, 0.25, 0.35), 0.167) == FAILS
+    )  # a bigger gain than the paper's is not its number
     assert verdict_matches(iv(0.1, -0.1, 0.3), 0.167) == INCONCLUSIVE  # contains the paper's value and 0
     assert combine([HOLDS, HOLDS]) == HOLDS
     assert combine([HOLDS, INCONCLUSIVE]) == INCONCLUSIVE

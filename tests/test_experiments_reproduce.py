@@ -1,15 +1,17 @@
-"""`skylane reproduce` / `skylane sweep` end to end: figures and REPORT.md from a fake runner, the commands, and a
-tiny real sweep (the real train-then-evaluate cell) on local worker processes and on a local Ray instance."""
+"""`skylane reproduce` / `skylane sweep` end to end: figures and REPORT.md from a fake runner, the commands,
+and a tiny real sweep (the real train-then-evaluate cell) on local worker processes and on a local Ray
+instance."""
 
 from __future__ import annotations
 
 import json
+import os
 
 import pytest
 import typer
-from experiments_fakes import fake_run
 from typer.testing import CliRunner
 
+from experiments_fakes import fake_run, real_or_fail
 from skylane.config import SkylaneConfig, with_overrides
 from skylane.experiments.commands import reproduce_command, sweep_command
 from skylane.experiments.executors import InlineExecutor, LocalExecutor
@@ -23,8 +25,8 @@ PANELS = [f"fig{f}{p}" for f in (3, 4, 5) for p in "abc"]
 
 def test_reproduce_cells_cover_the_three_figures_once():
     cells = reproduce_cells(Budget("t", episodes=5, seeds=2, eval_episodes=3, smooth_window=2))
-    # Fig. 3: {bdqn, bddqn} x {10, 20} at 15 BSs; Fig. 4 adds ddqn and sdb at (10, 15); Fig. 5 adds {bdqn, bddqn,
-    # sdb} at 5, 10, 20, 25 BSs: 4 + 2 + 3 * 4 = 18 configurations, x 2 seeds
+    # Fig. 3: {bdqn, bddqn} x {10, 20} at 15 BSs; Fig. 4 adds ddqn and sdb at (10, 15); Fig. 5 adds {bdqn,
+    # bddqn, sdb} at 5, 10, 20, 25 BSs: 4 + 2 + 3 * 4 = 18 configurations, x 2 seeds
     assert len(cells) == 18 * 2 and len({c.key for c in cells}) == len(cells)
     assert sum(c.learned for c in cells) == (4 + 1 + 2 * 4) * 2
     assert FULL.episodes == 2000 and FULL.seeds == 5 and QUICK.seeds >= 3
@@ -32,8 +34,14 @@ def test_reproduce_cells_cover_the_three_figures_once():
 
 def test_reproduce_writes_every_panel_and_the_report(tmp_path):
     budget = Budget("t", episodes=12, seeds=3, eval_episodes=3, smooth_window=3, n_bs_values=(5, 15, 25))
-    sweep, report = reproduce(tmp_path, budget, executor=InlineExecutor(), run_cell=fake_run, progress=False,
-                              command="skylane reproduce --test")  # fmt: skip
+    sweep, report = reproduce(
+        tmp_path,
+        budget,
+        executor=InlineExecutor(),
+        run_cell=fake_run,
+        progress=False,
+        command="skylane reproduce --test",
+    )
     assert sweep.ok and report == tmp_path / "REPORT.md"
     for name in [*PANELS, "overview"]:
         for ext in ("png", "pdf"):
@@ -54,8 +62,23 @@ def _app():
 
 def test_sweep_command_dry_run_and_bad_input(tmp_path):
     runner = CliRunner()
-    res = runner.invoke(_app(), ["sweep", "--out", str(tmp_path), "--algo", "sdb", "--algo", "bddqn", "--seeds", "2",
-                                 "--n-bs", "5", "--dry-run"])  # fmt: skip
+    res = runner.invoke(
+        _app(),
+        [
+            "sweep",
+            "--out",
+            str(tmp_path),
+            "--algo",
+            "sdb",
+            "--algo",
+            "bddqn",
+            "--seeds",
+            "2",
+            "--n-bs",
+            "5",
+            "--dry-run",
+        ],
+    )
     assert res.exit_code == 0, res.output
     assert res.output.count("pending") == 4 and "sdb-v10-bs5-s1" in res.output
     res = runner.invoke(_app(), ["sweep", "--out", str(tmp_path), "--algo", "ppo"])
@@ -64,23 +87,35 @@ def test_sweep_command_dry_run_and_bad_input(tmp_path):
     assert res.exit_code == 2 and "one of" in res.output
 
 
-TINY = with_overrides(SkylaneConfig(), {"episode.duration": 8, "agent.learning_starts": 40, "agent.buffer_size": 500})
-TINY_GRID = GridSpec(algos=("bddqn", "sdb"), seeds=(0,), episodes=3, eval_episodes=2, base=TINY)
+TINY = with_overrides(
+    SkylaneConfig(), {"episode.duration": 8, "agent.learning_starts": 40, "agent.buffer_size": 500}
+)
+# bddqn and sdb run the real train-then-evaluate cell; ddqn raises inside its worker (experiments_fakes)
+TINY_GRID = GridSpec(algos=("bddqn", "sdb", "ddqn"), seeds=(0,), episodes=3, eval_episodes=2, base=TINY)
 
 
 def _check_real_sweep(report, out):
-    assert report.ok, [ResultStore(out).read_failure(c)["error"] for c in TINY_GRID.cells() if
-                       ResultStore(out).is_failed(c)]  # fmt: skip
+    store = ResultStore(out)
+    cells = {c.algo: c for c in TINY_GRID.cells()}
+    assert report.failed == [cells["ddqn"].key], [
+        store.read_failure(c)["error"] for c in cells.values() if store.is_failed(c)
+    ]
+    assert "ddqn exploded on purpose" in store.read_failure(cells["ddqn"])["error"]
     train, evals = read_rows(report.tables["train"]), read_rows(report.tables["eval"])
     assert len(train) == 3 and {r["algo"] for r in train} == {"bddqn"}  # 3 training episodes of bddqn
     assert len(evals) == 2 * 2 and all(0.0 <= r["ho_rate"] <= 1.0 and r["length"] == 8 for r in evals)
     assert {r["seed"] for r in evals} == {0}  # the cell's seed, not the evaluation root
+    # the cells ran in other processes than this one
+    hosts = {store.read_result(cells[a])["host"].rsplit(":", 1)[1] for a in ("bddqn", "sdb")}
+    assert str(os.getpid()) not in hosts
 
 
 def test_tiny_real_sweep_on_local_processes(tmp_path):
     executor = LocalExecutor(workers=2)
     try:
-        report = run_sweep(TINY_GRID.cells(), tmp_path, executor=executor, progress=False)
+        report = run_sweep(
+            TINY_GRID.cells(), tmp_path, run_cell=real_or_fail, executor=executor, progress=False
+        )
     finally:
         executor.close()
     _check_real_sweep(report, tmp_path)
@@ -93,9 +128,9 @@ def test_tiny_real_sweep_on_ray(tmp_path):
 
     executor = RayExecutor(num_cpus=2)
     try:
-        report = run_sweep(TINY_GRID.cells(), tmp_path, executor=executor, progress=False)
+        report = run_sweep(
+            TINY_GRID.cells(), tmp_path, run_cell=real_or_fail, executor=executor, progress=False
+        )
     finally:
         executor.close()
     _check_real_sweep(report, tmp_path)
-    hosts = {ResultStore(tmp_path).read_result(c)["host"] for c in TINY_GRID.cells()}
-    assert all(":" in h for h in hosts)

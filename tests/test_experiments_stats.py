@@ -56,7 +56,7 @@ def test_bootstrap_interval_covers_the_true_value_at_about_95_percent(statistic)
     samples = rng.normal(1.0, 2.0, size=(400, 25))
     reps = bootstrap_replicates(samples, statistic, n_boot=2000, seed=7)  # [2000, 400]
     lo, hi = np.percentile(reps, [2.5, 97.5], axis=0)
-    coverage = np.mean((lo <= 1.0) & (1.0 <= hi))
+    coverage = np.mean((lo <= 1.0) & (hi >= 1.0))
     assert 0.89 <= coverage <= 0.985
     width = np.mean(hi - lo)
     # the mean's interval is about 2 * 1.96 * 2 / sqrt(25) = 1.57 wide

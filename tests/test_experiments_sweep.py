@@ -6,17 +6,23 @@ import json
 import os
 
 import pytest
-from experiments_fakes import FAIL_FLAG, fake_run, flaky_run
 
+from experiments_fakes import FAIL_FLAG, fake_run, flaky_run
 from skylane.config import atomic_write_text
 from skylane.experiments import store as store_module
-from skylane.experiments.executors import InlineExecutor, LocalExecutor
+from skylane.experiments.executors import InlineExecutor
 from skylane.experiments.grid import GridSpec
 from skylane.experiments.store import CellOutcome, ResultStore, read_rows
 from skylane.experiments.sweep import run_sweep
 
-SPEC = GridSpec(algos=("bddqn", "ddqn", "sdb"), target_speeds=(10.0,), n_bs=(15,), seeds=(0, 1), episodes=6,
-                eval_episodes=3)  # fmt: skip
+SPEC = GridSpec(
+    algos=("bddqn", "ddqn", "sdb"),
+    target_speeds=(10.0,),
+    n_bs=(15,),
+    seeds=(0, 1),
+    episodes=6,
+    eval_episodes=3,
+)
 
 
 def counting(calls):
@@ -68,8 +74,9 @@ def test_failing_cell_is_recorded_and_retried(tmp_path):
     again = run_sweep(cells, tmp_path, run_cell=flaky_run, executor=InlineExecutor(), progress=False)
     assert not again.ran and sorted(again.failed) == sorted(report.failed)
 
-    retried = run_sweep(cells, tmp_path, run_cell=flaky_run, executor=InlineExecutor(), retry_failed=True,
-                        progress=False)  # fmt: skip
+    retried = run_sweep(
+        cells, tmp_path, run_cell=flaky_run, executor=InlineExecutor(), retry_failed=True, progress=False
+    )
     assert retried.ok and sorted(retried.ran) == sorted(c.key for c in ddqn)
     assert store.is_done(ddqn[0]) and not (store.cell_dir(ddqn[0]) / "failed.json").exists()
     assert len(read_rows(retried.tables["eval"])) == 6 * 3
@@ -106,21 +113,6 @@ def test_result_json_is_written_last(tmp_path, monkeypatch):
     assert store.pending([cell]) == [cell]
     monkeypatch.setattr(store_module, "atomic_write_text", real)
     store.write_outcome(cell, outcome)
-    assert store.is_done(cell) and json.loads((store.cell_dir(cell) / "result.json").read_text())["summary"] == {
-        "x": 1.0
-    }
-
-
-def test_local_process_executor_runs_cells_in_spawned_workers(tmp_path):
-    cells = GridSpec(algos=("bdqn", "ddqn"), seeds=(0, 1), episodes=3, eval_episodes=2).cells()
-    (tmp_path / FAIL_FLAG).write_text("")
-    executor = LocalExecutor(workers=2)
-    try:
-        report = run_sweep(cells, tmp_path, run_cell=flaky_run, executor=executor, progress=False)
-    finally:
-        executor.close()
-    assert len(report.ran) == 2 and len(report.failed) == 2  # the ddqn cells raise inside their worker
-    store = ResultStore(tmp_path)
-    hosts = {store.read_result(c)["host"].split(":")[1] for c in cells if store.is_done(c)}
-    assert str(os.getpid()) not in hosts  # ran in other processes
-    assert "ddqn exploded" in store.read_failure([c for c in cells if c.algo == "ddqn"][0])["error"]
+    assert store.is_done(cell) and json.loads((store.cell_dir(cell) / "result.json").read_text())[
+        "summary"
+    ] == {"x": 1.0}

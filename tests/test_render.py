@@ -10,8 +10,8 @@ from typer.testing import CliRunner
 
 import skylane
 from skylane.config import SkylaneConfig, save_config, with_overrides
+from skylane.env.core import AerialHighwayCore
 from skylane.env.gym import AerialHighwayEnv, AerialHighwayVectorEnv
-from skylane.env.parallel import ViewCore
 from skylane.env.render import (
     AREA_GLYPH_SCALE,
     AerialHighwayRenderer,
@@ -53,7 +53,7 @@ def test_render_draws_bs_glyphs_where_the_bs_are():
     cfg = with_overrides(
         SkylaneConfig(), {"bs.n_bs": 1, "bs.layout": "fixed", "bs.positions_m": [[1000.0, 250.0]]}
     )
-    core = ViewCore(cfg, n_envs=1)
+    core = AerialHighwayCore(cfg, n_envs=1)
     core.reset(0)
     renderer = AerialHighwayRenderer(cfg)
     frame = renderer.render(core, 0)
@@ -144,10 +144,32 @@ def test_mp4_without_ffmpeg_is_a_clear_error(tmp_path, monkeypatch):
 def test_area_glyphs_are_enlarged_but_strip_bodies_true_size():
     assert AREA_GLYPH_SCALE > 1  # 5 m would be about 2 pixels in the 2000 m area panel
     cfg = SHORT
-    core = ViewCore(cfg, n_envs=1)
+    core = AerialHighwayCore(cfg, n_envs=1)
     core.reset(0)
     renderer = AerialHighwayRenderer(cfg)
     renderer.render(core, 0)
     verts = renderer.strip_bodies.get_paths()[0].vertices
     assert np.ptp(verts[:5, 0]) == pytest.approx(cfg.uavs.length_m, rel=1e-6)  # heading 0 at spawn
     renderer.close()
+
+
+def test_render_command_reports_a_bad_checkpoint(tmp_path):
+    pytest.importorskip("skylane.agents")
+    bad = tmp_path / "agent.pt"
+    bad.write_bytes(b"not a checkpoint")
+    result = CliRunner().invoke(
+        _cli(), ["render", "--checkpoint", str(bad), "--out", str(tmp_path / "x.gif")]
+    )
+    assert result.exit_code == 2 and "agent.pt" in result.output
+    assert not (tmp_path / "x.gif").exists()
+
+
+def test_write_video_mp4_when_ffmpeg_is_present(tmp_path):
+    from skylane.env.render import _ffmpeg_exe
+
+    if _ffmpeg_exe() is None:
+        pytest.skip("no ffmpeg (imageio-ffmpeg or on PATH)")
+    # odd sides: yuv420p needs even ones, which the pad filter provides
+    frames = [np.full((51, 81, 3), v, dtype=np.uint8) for v in range(0, 250, 25)]
+    out = write_video(frames, tmp_path / "x.mp4", fps=4)
+    assert out.stat().st_size > 0 and out.read_bytes()[4:8] == b"ftyp"  # an ISO-BMFF (MP4) container

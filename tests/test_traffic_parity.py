@@ -1,4 +1,4 @@
-"""Parity of skylane's traffic engine with highway-env 1.12 (fixtures always; live when highway-env imports)."""
+"""Parity of skylane's traffic engine with highway-env 1.12: committed fixtures, and live when installed."""
 
 from __future__ import annotations
 
@@ -116,7 +116,7 @@ def test_matches_live_highway_env(name: str) -> None:
 @pytest.mark.reference
 @pytest.mark.parametrize("seed", [0, 1, 2])
 def test_matches_live_highway_env_random_traffic(seed: int) -> None:
-    """Random dense traffic, 4 lanes, 400 substeps: not hand-picked, so parity is not tuned to the fixtures."""
+    """Random dense traffic, 4 lanes, 400 substeps: not hand-picked, so parity is not tuned to fixtures."""
     pytest.importorskip("highway_env")
     from skylane.traffic.hwenv import highway_env_trace
 

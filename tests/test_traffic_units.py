@@ -102,17 +102,20 @@ def test_steering_control_small_offset_by_hand() -> None:
     # 0.3 m left of the target lane centre (y - y_target = -0.3) at 10 m/s, heading 0
     lateral_speed = -(1 / 0.6) * -0.3  # 0.5 m/s
     heading_ref = math.asin(lateral_speed / 10)  # 0.05002 rad, inside +-pi/4
-    heading_rate = 5.0 * heading_ref
-    slip = math.asin(5.0 / 2 / 10 * heading_rate)
-    expected = math.atan(2 * math.tan(slip))  # 0.1246477 rad
+    heading_rate = 5.0 * heading_ref  # 0.25010 rad/s
+    sin_slip = 5.0 / 2 / 10 * heading_rate  # 0.062526
     got = steering_control(500.0 - 0.3, 0.0, 10.0, 2, P._packed)
-    assert got == pytest.approx(expected, abs=1e-12)
-    assert got == pytest.approx(0.1246477, abs=1e-7)
+    assert got == pytest.approx(sin_slip, abs=1e-12)  # y - y_target = -0.3 up to rounding of 499.7 - 500
+    # the steering angle highway-env would store: atan(2 tan(asin(0.062526))) = 0.1246477 rad
+    st = _state(x=[0.0], y=[500.0], speed=[10.0], sin_beta=[got])
+    assert st.steering[0, 0] == pytest.approx(math.atan(2 * math.tan(math.asin(sin_slip))), abs=1e-12)
+    assert st.steering[0, 0] == pytest.approx(0.1246477, abs=1e-7)
 
 
 def test_steering_saturates_for_a_full_lane_change() -> None:
-    # 4 m offset at 10 m/s: asin(6.67 / 10) = 0.7297 rad -> slip asin(0.912) -> atan(2 tan) = 1.35 > pi/3
-    assert steering_control(496.0, 0.0, 10.0, 2, P._packed) == pytest.approx(math.pi / 3, abs=1e-15)
+    # 4 m offset at 10 m/s: asin(6.67 / 10) = 0.7297 rad -> slip asin(0.912) -> atan(2 tan) = 1.35 > pi/3;
+    # saturated delta = pi/3 gives beta = atan(tan(pi/3) / 2) = atan(sqrt(3) / 2), sin(beta) = sqrt(3/7)
+    assert steering_control(496.0, 0.0, 10.0, 2, P._packed) == pytest.approx(math.sqrt(3 / 7), abs=1e-15)
 
 
 def test_wrap_to_pi() -> None:

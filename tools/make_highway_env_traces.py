@@ -1,9 +1,9 @@
 """Write highway-env reference traces for skylane's traffic parity tests (tests/fixtures/highway_env/*.npz).
 
 Needs the optional ``[reference]`` extra (highway-env 1.12.1). Each fixture stores the scenario (vehicles,
-lanes, steps, meta-actions) and highway-env's trace of it (keys ``hw_states`` [steps + 1, n, 4] x, y, heading,
-speed; ``hw_lane``, ``hw_target_lane``, ``hw_crashed`` [steps + 1, n]). The parity tests replay the scenario on skylane's engine
-(``skylane.traffic.reference_trace``) and compare.
+lanes, steps, meta-actions) and highway-env's trace of it (keys ``hw_states`` [steps + 1, n, 4] x, y,
+heading, speed; ``hw_lane``, ``hw_target_lane``, ``hw_crashed`` [steps + 1, n]). The parity tests replay
+the scenario on skylane's engine (``skylane.traffic.reference_trace``) and compare.
 
     python tools/make_highway_env_traces.py [--out tests/fixtures/highway_env]
 """
@@ -171,7 +171,8 @@ def main() -> None:
         changes = np.flatnonzero(np.diff(trace["target_lane"], axis=0).any(axis=1)) + 1
         crash = np.flatnonzero(trace["crashed"].any(axis=1))
         print(
-            f"{path}: {len(spec['vehicles'])} vehicles, {spec['steps']} substeps, target-lane changes at {changes.tolist()}, "
+            f"{path}: {len(spec['vehicles'])} vehicles, {spec['steps']} substeps, "
+            f"target-lane changes at {changes.tolist()}, "
             f"first crash at {crash[0] if crash.size else None}"
         )
 

@@ -5,7 +5,7 @@ from __future__ import annotations
 import json
 import sys
 from pathlib import Path
-from typing import Annotated, Optional
+from typing import Annotated
 
 import typer
 
@@ -22,7 +22,9 @@ def _fail(message: str) -> None:
 
 
 @config_app.command("show")
-def config_show(file: Annotated[Optional[Path], typer.Argument(help="a TOML file; default: SPEC.md defaults")] = None):
+def config_show(
+    file: Annotated[Path | None, typer.Argument(help="a TOML file; default: SPEC.md defaults")] = None,
+):
     """Print the resolved config as TOML (defaults filled in)."""
     import tomli_w
 
@@ -73,7 +75,9 @@ def bench(
     else:
         width = max(map(len, results))
         for key, value in results.items():
-            typer.echo(f"{key:<{width}}  {value:,.1f}" if isinstance(value, float) else f"{key:<{width}}  {value}")
+            typer.echo(
+                f"{key:<{width}}  {value:,.1f}" if isinstance(value, float) else f"{key:<{width}}  {value}"
+            )
 
 
 def _register_optional_commands() -> None:

@@ -176,7 +176,8 @@ class BaseStationConfig(_Section):
 
     n_bs: int = param(15, lo=1, hi=1000, doc="number of BSs")
     layout: str = param(
-        "random", choices=("random", "fixed", "seeded"),
+        "random",
+        choices=("random", "fixed", "seeded"),
         doc="random: re-drawn at every reset; fixed: `positions_m`; seeded: drawn once from `layout_seed`",
     )
     positions_m: tuple[tuple[float, float], ...] = param((), doc="BS (x, y) coordinates for layout = 'fixed'")
@@ -184,7 +185,9 @@ class BaseStationConfig(_Section):
 
     def _check(self) -> None:
         if self.layout == "fixed" and len(self.positions_m) != self.n_bs:
-            raise ConfigError("positions_m", list(self.positions_m), f"exactly n_bs = {self.n_bs} (x, y) pairs")
+            raise ConfigError(
+                "positions_m", list(self.positions_m), f"exactly n_bs = {self.n_bs} (x, y) pairs"
+            )
 
 
 @dataclass(frozen=True)
@@ -196,13 +199,19 @@ class HighwayConfig(_Section):
     center_y_m: float = param(500.0, doc="y of the highway's centre line, m")
     altitude_m: float = param(100.0, lo=0.0, lo_open=True, hi=300.0, doc="UAV altitude of every lane, m")
     lane_altitudes_m: tuple[float, ...] = param(
-        (), lo=0.0, lo_open=True, hi=300.0, doc="one altitude per lane (a stacked 3D highway); empty: altitude_m"
+        (),
+        lo=0.0,
+        lo_open=True,
+        hi=300.0,
+        doc="one altitude per lane (a stacked 3D highway); empty: altitude_m",
     )
 
     def _check(self) -> None:
         if self.lane_altitudes_m and len(self.lane_altitudes_m) != self.lanes_count:
             raise ConfigError(
-                "lane_altitudes_m", list(self.lane_altitudes_m), f"empty or lanes_count = {self.lanes_count} values"
+                "lane_altitudes_m",
+                list(self.lane_altitudes_m),
+                f"empty or lanes_count = {self.lanes_count} values",
             )
 
     @property
@@ -221,9 +230,13 @@ class UavConfig(_Section):
 
     n_uavs: int = param(5, lo=1, hi=256, doc="controlled UAVs (the agents)")
     n_background: int = param(0, lo=0, hi=256, doc="background UAVs flown by IDM/MOBIL")
-    length_m: float = param(5.0, lo=0.0, lo_open=True, hi=100.0, doc="body length (highway-env's vehicle box)")
+    length_m: float = param(
+        5.0, lo=0.0, lo_open=True, hi=100.0, doc="body length (highway-env's vehicle box)"
+    )
     width_m: float = param(2.0, lo=0.0, lo_open=True, hi=100.0, doc="body width")
-    target_speed: float = param(10.0, lo=0.0, lo_open=True, hi=100.0, doc="the experiment's target speed v, m/s")
+    target_speed: float = param(
+        10.0, lo=0.0, lo_open=True, hi=100.0, doc="the experiment's target speed v, m/s"
+    )
     target_speeds: tuple[float, ...] = param(
         (5.0, 10.0, 15.0, 20.0), lo=0.0, hi=100.0, doc="DiscreteMetaAction target speeds; v_min, v_max = ends"
     )
@@ -231,7 +244,9 @@ class UavConfig(_Section):
 
     def _check(self) -> None:
         if len(self.target_speeds) < 1 or list(self.target_speeds) != sorted(set(self.target_speeds)):
-            raise ConfigError("target_speeds", list(self.target_speeds), "a non-empty, strictly increasing list")
+            raise ConfigError(
+                "target_speeds", list(self.target_speeds), "a non-empty, strictly increasing list"
+            )
         if not self.spawn_x_m[0] < self.spawn_x_m[1]:
             raise ConfigError("spawn_x_m", list(self.spawn_x_m), "[lo, hi] with lo < hi")
 
@@ -256,7 +271,9 @@ class RadioConfig(_Section):
     tilt_deg: float = param(10.0, lo=-90.0, hi=90.0, doc="electrical down-tilt, degrees below the horizon")
     bandwidth_hz: float = param(10e6, lo=0.0, lo_open=True, hi=1e10, doc="bandwidth W (Eq. 10), Hz")
     pathloss: str = param("mean", choices=("mean", "excess"), doc="Eq. 7 mean path loss, or FSPL + excess")
-    los_mode: str = param("mean", choices=("mean", "random"), doc="mean: Eq. 7; random: LoS drawn per link/slot")
+    los_mode: str = param(
+        "mean", choices=("mean", "random"), doc="mean: Eq. 7; random: LoS drawn per link/slot"
+    )
     shadowing: bool = param(False, doc="log-normal shadow fading with TR 36.777's sigma")
     noise: bool = param(False, doc="SINR with thermal noise instead of the paper's SIR")
     noise_figure_db: float = param(9.0, lo=0.0, hi=30.0, doc="UAV receiver noise figure, dB")
@@ -279,7 +296,9 @@ class AssociationConfig(_Section):
     gamma_th_db: float = param(-10.0, lo=-100.0, hi=100.0, doc="candidate SIR threshold gamma_th, dB")
     quota: int = param(5, lo=1, hi=1000, doc="UAVs a BS serves at most (Q)")
     ho_penalty: float = param(0.1, lo=0.0, hi=1.0, doc="mu of Eq. 12 for a handover")
-    ping_pong_slots: int = param(3, lo=1, hi=1000, doc="a handover back within this many slots is a ping-pong")
+    ping_pong_slots: int = param(
+        3, lo=1, hi=1000, doc="a handover back within this many slots is a ping-pong"
+    )
 
 
 @dataclass(frozen=True)
@@ -307,7 +326,8 @@ class EpisodeConfig(_Section):
     def _check(self) -> None:
         if self.simulation_frequency % self.policy_frequency:
             raise ConfigError(
-                "simulation_frequency", self.simulation_frequency,
+                "simulation_frequency",
+                self.simulation_frequency,
                 f"a multiple of policy_frequency = {self.policy_frequency}",
             )
 
@@ -317,8 +337,12 @@ class ObservationConfig(_Section):
     """Per-UAV observation (SPEC.md section 6)."""
 
     vehicles_count: int = param(5, lo=1, hi=64, doc="kinematics rows V (self first, then nearest UAVs)")
-    x_range_m: float = param(100.0, lo=0.0, lo_open=True, doc="relative x mapped to [-1, 1] (highway-env: 5 v_max)")
-    v_range: float = param(40.0, lo=0.0, lo_open=True, doc="velocity mapped to [-1, 1] (highway-env: 2 v_max)")
+    x_range_m: float = param(
+        100.0, lo=0.0, lo_open=True, doc="relative x mapped to [-1, 1] (highway-env: 5 v_max)"
+    )
+    v_range: float = param(
+        40.0, lo=0.0, lo_open=True, doc="velocity mapped to [-1, 1] (highway-env: 2 v_max)"
+    )
     sir_range_db: tuple[float, float] = param((-30.0, 30.0), doc="SIR mapped to [-1, 1], dB")
 
     def _check(self) -> None:
@@ -345,7 +369,9 @@ class AgentConfig(_Section):
     hidden: tuple[int, ...] = param((256, 256), lo=1, hi=65536, doc="shared trunk widths")
     value_hidden: int = param(128, lo=1, hi=65536, doc="state-value stream width")
     advantage_hidden: int = param(128, lo=1, hi=65536, doc="per-branch advantage width")
-    dueling: str = param("max", choices=("max", "mean"), doc="aggregation: max (paper Eq. 15) or mean (BDQ paper)")
+    dueling: str = param(
+        "max", choices=("max", "mean"), doc="aggregation: max (paper Eq. 15) or mean (BDQ paper)"
+    )
     loss: str = param("mse", choices=("mse", "huber"), doc="per-branch TD loss")
     branch_rewards: str = param("sum", choices=("sum", "split"), doc="sum: r_tran + r_tele; split: ablation")
     n_envs: int = param(1, lo=1, hi=65536, doc="environment copies used for training")
@@ -377,17 +403,23 @@ class SkylaneConfig(_Section):
         for h in self.highway.altitudes_m:
             if not lo < h <= hi:
                 raise ConfigError(
-                    name, h, f"({lo}, {hi}] m, the UAV height range of 3GPP TR 36.777 scenario '{self.radio.scenario}'"
+                    name,
+                    h,
+                    f"({lo}, {hi}] m, the UAV height range of 3GPP TR 36.777 scenario '{self.radio.scenario}'",
                 )
         for i, (x, y) in enumerate(self.bs.positions_m):
             if not (0 <= x <= self.area.width_m and 0 <= y <= self.area.height_m):
                 raise ConfigError(
-                    f"bs.positions_m[{i}]", [x, y], f"inside the area [0, {self.area.width_m}] x [0, {self.area.height_m}]"
+                    f"bs.positions_m[{i}]",
+                    [x, y],
+                    f"inside the area [0, {self.area.width_m}] x [0, {self.area.height_m}]",
                 )
         y_lo = self.highway.lane0_y_m
         y_hi = y_lo + (self.highway.lanes_count - 1) * self.highway.lane_width_m
-        if not (0 <= y_lo and y_hi <= self.area.height_m):
-            raise ConfigError("highway.center_y_m", self.highway.center_y_m, "lanes inside the area's y extent")
+        if not (y_lo >= 0 and y_hi <= self.area.height_m):
+            raise ConfigError(
+                "highway.center_y_m", self.highway.center_y_m, "lanes inside the area's y extent"
+            )
         if not 0 <= self.uavs.spawn_x_m[0] < self.uavs.spawn_x_m[1] <= self.area.width_m:
             raise ConfigError("uavs.spawn_x_m", list(self.uavs.spawn_x_m), f"inside [0, {self.area.width_m}]")
 
@@ -400,8 +432,11 @@ def from_dict(cls: type, data: Mapping[str, Any], prefix: str = "") -> Any:
     names = {f.name for f in dataclasses.fields(cls)}
     for key in data:
         if key not in names:
-            raise ConfigError(f"{prefix}.{key}" if prefix else key, data[key], f"a known key of [{prefix or 'root'}]: "
-                              + ", ".join(sorted(names)))
+            raise ConfigError(
+                f"{prefix}.{key}" if prefix else key,
+                data[key],
+                f"a known key of [{prefix or 'root'}]: " + ", ".join(sorted(names)),
+            )
     kwargs = {}
     for key, value in data.items():
         path = f"{prefix}.{key}" if prefix else key

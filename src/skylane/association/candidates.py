@@ -37,7 +37,7 @@ def candidate_sets(
     Shapes: d3d_m, sir_db [E, U, B]; alive [E, U]. Returns BS indices [E, U, n_rf], padded with -1; a UAV that is not
     alive has no candidates.
     """
-    out = np.empty(d3d_m.shape[:2] + (n_rf,), dtype=np.int64)
+    out = np.empty((*d3d_m.shape[:2], n_rf), dtype=np.int64)
     _candidate_sets(d3d_m, sir_db, alive, n_rf, float(d_th_m), float(gamma_th_db), out)
     return out
 

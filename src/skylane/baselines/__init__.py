@@ -68,7 +68,9 @@ class RulePolicy:
 
     def __post_init__(self) -> None:
         if self.association not in _ASSOCIATION:
-            raise ValueError(f"association rule {self.association!r} is unknown: allowed {sorted(_ASSOCIATION)}")
+            raise ValueError(
+                f"association rule {self.association!r} is unknown: allowed {sorted(_ASSOCIATION)}"
+            )
         if self.transport not in ("autopilot", "idle", "random"):
             raise ValueError(f"transport rule {self.transport!r} is unknown: allowed autopilot, idle, random")
         self.rng = np.random.default_rng(self.seed)

@@ -17,13 +17,15 @@ def _random_actions(rng: np.random.Generator, mask: np.ndarray, n_rf: int) -> np
     return np.stack([rng.integers(0, 5, size=mask.shape[:2]), np.argmax(u, axis=-1)], axis=-1)
 
 
-def measure_batched(n_envs: int = 1024, slots: int = 200, config: SkylaneConfig | None = None) -> dict[str, float]:
+def measure_batched(
+    n_envs: int = 1024, slots: int = 200, config: SkylaneConfig | None = None
+) -> dict[str, float]:
     """Agent-steps/s of the batched core with random actions, resets included (one thread)."""
     from skylane.env.core import AerialHighwayCore
 
     core = AerialHighwayCore(config, n_envs=n_envs)
     rng = np.random.default_rng(0)
-    obs, mask = core.reset(seed=0)
+    _obs, mask = core.reset(seed=0)
     for _ in range(3):  # compile and warm the caches
         mask = core.step(_random_actions(rng, mask, core.n_rf)).mask
     flying = 0
@@ -45,21 +47,19 @@ def measure_single(slots: int = 4000, config: SkylaneConfig | None = None) -> di
 
     env = AerialHighwayParallelEnv(config)
     rng = np.random.default_rng(0)
-    n_rf = env.core.n_rf
-    obs, infos = env.reset(seed=0)
+    _, infos = env.reset(seed=0)
     steps = 0
     start = time.perf_counter()
     for _ in range(slots):
         if not env.agents:
-            obs, infos = env.reset()
+            _, infos = env.reset()
         actions = {}
         for agent in env.agents:
             tele = np.flatnonzero(infos[agent]["action_mask"][5:])
             actions[agent] = np.array([rng.integers(5), tele[rng.integers(len(tele))] if len(tele) else 0])
         steps += len(actions)
-        obs, rewards, terms, truncs, infos = env.step(actions)
+        _obs, _rewards, _terms, _truncs, infos = env.step(actions)
     wall = time.perf_counter() - start
-    del n_rf
     return {"single_agent_steps_per_s": steps / wall}
 
 

@@ -46,6 +46,7 @@ from skylane.traffic import (
 )
 
 N_TRANSPORT_ACTIONS = 5  # highway-env DiscreteMetaAction: LANE_LEFT, IDLE, LANE_RIGHT, FASTER, SLOWER
+ACTION_BRANCHES = ("transport", "communication")
 
 METRIC_KEYS = (
     "transport_return", "comm_return", "handovers", "ho_rate", "ping_pongs", "link_failures", "outage",
@@ -107,10 +108,43 @@ def _traffic_params(config: SkylaneConfig) -> TrafficParams:
     )
 
 
-class AerialHighwayCore:
-    """The batched environment: ``reset(seed)`` and ``step(actions)`` on arrays, see the module docstring."""
+def check_actions(actions: np.ndarray, live: np.ndarray, action_dims: tuple[int, int]) -> np.ndarray:
+    """Validate int actions [E, U, 2] of the ``live`` [E, U] UAVs against MultiDiscrete(action_dims) -> int64.
 
-    def __init__(self, config: SkylaneConfig | None = None, n_envs: int = 1):
+    The error names the env copy, the UAV and the branch. Actions of UAVs that are not live are ignored by the core,
+    so they are not checked.
+    """
+    actions = np.asarray(actions)
+    shape = (*live.shape, 2)
+    if actions.shape != shape:
+        raise ValueError(
+            f"actions have shape {actions.shape}: expected {shape} (env, UAV, [meta, candidate])"
+        )
+    if actions.dtype == np.bool_ or not np.issubdtype(actions.dtype, np.integer):
+        raise ValueError(
+            f"actions have dtype {actions.dtype}: expected integers (meta-action, candidate index)"
+        )
+    nvec = np.asarray(action_dims)
+    bad = ((actions < 0) | (actions >= nvec)) & live[..., None]
+    if bad.any():  # one vectorised test on the hot path; the loop only finds the culprit
+        e, k, d = np.argwhere(bad)[0]
+        raise ValueError(
+            f"{ACTION_BRANCHES[d]} action {int(actions[e, k, d])} of UAV {k} (env copy {e}) is out of range: "
+            f"allowed 0..{nvec[d] - 1}"
+        )
+    return actions.astype(np.int64, copy=False)
+
+
+class AerialHighwayCore:
+    """The batched environment: ``reset(seed)`` and ``step(actions)`` on arrays, see the module docstring.
+
+    With ``autoreset=False`` an env copy whose episode ended keeps its final state (``obs`` is ``next_obs``), so a
+    single-episode view can hand out the final observation and render the final frame; ``new_episodes()`` then does
+    what the autoreset would have done, from the same generators in the same order.
+    """
+
+    def __init__(self, config: SkylaneConfig | None = None, n_envs: int = 1, autoreset: bool = True):
+        self.autoreset = autoreset
         if n_envs < 1:
             raise ValueError(f"n_envs = {n_envs} is invalid: allowed >= 1")
         self.config = config = config or SkylaneConfig()
@@ -160,13 +194,29 @@ class AerialHighwayCore:
         self._observe(envs)
         return self._obs.copy(), self.action_mask()
 
+    def new_episodes(self) -> tuple[np.ndarray, np.ndarray]:
+        """Start the next episode of every env copy from its running generator; (obs, mask) as ``reset``."""
+        if not self.rngs:
+            return self.reset()
+        envs = np.arange(self.n_envs)
+        self._reset_envs(envs)
+        self._observe(envs)
+        return self._obs.copy(), self.action_mask()
+
     def _reset_envs(self, envs: np.ndarray) -> None:
         uav = self.config.uavs
         for e in envs:
             rng = self.rngs[e]
-            self.bs_xy[e] = self._fixed_layout if self._fixed_layout is not None else _draw_layout(rng, self.config)
+            self.bs_xy[e] = (
+                self._fixed_layout if self._fixed_layout is not None else _draw_layout(rng, self.config)
+            )
             arrays = spawn_env(
-                self.traffic_params, rng, self.n_uavs, uav.n_background, x_range=uav.spawn_x_m, speed=uav.target_speed
+                self.traffic_params,
+                rng,
+                self.n_uavs,
+                uav.n_background,
+                x_range=uav.spawn_x_m,
+                speed=uav.target_speed,
             )
             self.traffic.write_env(e, arrays, self.traffic_params)
         self.serving[envs] = NO_BS
@@ -180,7 +230,7 @@ class AerialHighwayCore:
         """Advance every env copy by one slot. ``actions`` int [E, U, 2] = (meta-action, candidate index)."""
         if not self.rngs:
             raise RuntimeError("call reset() before step()")
-        actions = self._check_actions(actions)
+        actions = check_actions(actions, self.alive, self.action_dims)
         E, U = self.n_envs, self.n_uavs
         cfg = self.config
         valid = self.alive.copy()
@@ -212,7 +262,9 @@ class AerialHighwayCore:
         # 4. transport reward (Eq. 13), terminations, truncations
         collided = crashed_now[:, :U] & valid
         speed = self.traffic.speed[:, :U]
-        r_tran = transport_reward(speed, collided, cfg.uavs.v_min, cfg.uavs.v_max, cfg.reward.w1, cfg.reward.w2)
+        r_tran = transport_reward(
+            speed, collided, cfg.uavs.v_min, cfg.uavs.v_max, cfg.reward.w1, cfg.reward.w2
+        )
         r_tran = np.where(valid, r_tran, 0.0).astype(np.float32)
         terminated = collided
         flying = valid & ~collided
@@ -235,6 +287,7 @@ class AerialHighwayCore:
         if done.any():
             envs = np.flatnonzero(done)
             episodes = [self._episode_metrics(e) for e in envs]
+        if done.any() and self.autoreset:
             self._reset_envs(envs)
             self._observe(envs)
             obs, mask = self._obs.copy(), self.action_mask()
@@ -242,20 +295,6 @@ class AerialHighwayCore:
             obs, mask, next_obs, next_mask, r_tran, r_tele, terminated, truncated, valid, done, episodes,
             serving, handover,
         )  # fmt: skip
-
-    def _check_actions(self, actions: np.ndarray) -> np.ndarray:
-        actions = np.asarray(actions)
-        shape = (self.n_envs, self.n_uavs, 2)
-        if actions.shape != shape:
-            raise ValueError(f"actions have shape {actions.shape}: expected {shape} (env, UAV, [meta, candidate])")
-        if not np.issubdtype(actions.dtype, np.integer):
-            raise ValueError(f"actions have dtype {actions.dtype}: expected integers")
-        live = actions[self.alive]
-        for d, (name, n) in enumerate(zip(("transport", "communication"), self.action_dims)):
-            bad = (live[:, d] < 0) | (live[:, d] >= n)
-            if bad.any():
-                raise ValueError(f"{name} action {int(live[bad, d][0])} is out of range: allowed 0..{n - 1}")
-        return actions.astype(np.int64, copy=False)
 
     def _service_order(self) -> np.ndarray:
         if self.n_uavs <= self.config.association.quota:  # no BS can overflow: the order cannot matter
@@ -274,7 +313,9 @@ class AerialHighwayCore:
         los_u, shadow_n = self._radio_draws(envs)
         lb = link_budget(self.radio_params, self.bs_xy[sel], xyz, los_u=los_u, shadow_n=shadow_n)
         alive = self.alive[sel]
-        cand = candidate_sets(lb.d3d_m, lb.sir_db, alive, self.n_rf, cfg.association.d_th_m, cfg.association.gamma_th_db)
+        cand = candidate_sets(
+            lb.d3d_m, lb.sir_db, alive, self.n_rf, cfg.association.d_th_m, cfg.association.gamma_th_db
+        )
         serving = self.serving[sel]
         load = serving_load(serving, self.n_bs)
         wr = weighted_rate(lb.rate_bps, cand, serving, load, cfg.association.ho_penalty)
@@ -351,7 +392,19 @@ class AerialHighwayCore:
         """Everything that determines the future of the batch, as plain NumPy / Python data (for checkpoints)."""
         arrays = {
             name: getattr(self, name).copy()
-            for name in ("bs_xy", "serving", "alive", "slot", "d3d_m", "sir_db", "rate_bps", "cand", "wr", "load", "_obs")
+            for name in (
+                "bs_xy",
+                "serving",
+                "alive",
+                "slot",
+                "d3d_m",
+                "sir_db",
+                "rate_bps",
+                "cand",
+                "wr",
+                "load",
+                "_obs",
+            )
         }
         return {
             "arrays": arrays,
@@ -365,7 +418,9 @@ class AerialHighwayCore:
         for name, value in state["arrays"].items():
             setattr(self, name, np.array(value, dtype=getattr(self, name).dtype))
         tr = state["traffic"]
-        self.traffic = TrafficState(np.array(tr["f"], np.float64), np.array(tr["i"], np.int64), np.array(tr["b"], bool))
+        self.traffic = TrafficState(
+            np.array(tr["f"], np.float64), np.array(tr["i"], np.int64), np.array(tr["b"], bool)
+        )
         self.book.load_state(state["book"])
         for name, value in state["tally"].items():
             setattr(self.tally, name, np.array(value, dtype=np.float64))

@@ -29,8 +29,8 @@ from gymnasium.vector import AutoresetMode, VectorEnv
 from gymnasium.vector.utils import batch_space
 
 from skylane.config import SkylaneConfig
-from skylane.env.core import METRIC_KEYS, StepResult
-from skylane.env.parallel import ViewCore, check_actions, resolve_config
+from skylane.env.core import METRIC_KEYS, AerialHighwayCore, StepResult
+from skylane.env.parallel import resolve_config
 
 __all__ = ["ENV_ID", "AerialHighwayEnv", "AerialHighwayVectorEnv"]
 
@@ -38,14 +38,14 @@ ENV_ID = "skylane/AerialHighway-v0"
 RENDER_FPS = 4
 
 
-def _spaces(core: ViewCore) -> tuple[gymnasium.spaces.Box, gymnasium.spaces.MultiDiscrete]:
+def _spaces(core: AerialHighwayCore) -> tuple[gymnasium.spaces.Box, gymnasium.spaces.MultiDiscrete]:
     """The single-agent (centralised) observation and action spaces of ``core``."""
     U = core.n_uavs
     obs = gymnasium.spaces.Box(np.tile(core.obs_low, U), np.tile(core.obs_high, U), dtype=np.float32)
     return obs, gymnasium.spaces.MultiDiscrete(list(core.action_dims) * U)
 
 
-def _as_batch(actions: Any, core: ViewCore) -> np.ndarray:
+def _as_batch(actions: Any, core: AerialHighwayCore) -> np.ndarray:
     """Centralised actions, flat [E, 2U] or [E, U, 2], as the core's [E, U, 2] (ranges are checked later)."""
     a = np.asarray(actions)
     E, U = core.n_envs, core.n_uavs
@@ -97,7 +97,7 @@ class AerialHighwayEnv(gymnasium.Env):
         if render_mode not in (None, *self.metadata["render_modes"]):
             raise ValueError(f"render_mode {render_mode!r} is unknown: allowed None, 'rgb_array'")
         self.config = resolve_config(config, **overrides)
-        self.core = ViewCore(self.config, n_envs=1, autoreset=False)
+        self.core = AerialHighwayCore(self.config, n_envs=1, autoreset=False)
         self.render_mode = render_mode
         self.observation_space, self.action_space = _spaces(self.core)
         self._done = True
@@ -121,7 +121,7 @@ class AerialHighwayEnv(gymnasium.Env):
         if self._done:
             raise RuntimeError("the episode is over (or never started): call reset()")
         batch = _as_batch(np.asarray(action)[None], self.core)
-        res = self.core.step(check_actions(batch, self.core.alive, self.core.action_dims))
+        res = self.core.step(batch)
         terminated, truncated = (bool(v[0]) for v in _episode_ends(res))
         self._done = bool(res.episode_done[0])
         self._handover = res.handover[0].copy()
@@ -182,7 +182,7 @@ class AerialHighwayVectorEnv(VectorEnv):
         if render_mode not in (None, *self.metadata["render_modes"]):
             raise ValueError(f"render_mode {render_mode!r} is unknown: allowed None, 'rgb_array'")
         self.config = resolve_config(config, **overrides)
-        self.core = ViewCore(self.config, n_envs=num_envs, autoreset=True)
+        self.core = AerialHighwayCore(self.config, n_envs=num_envs, autoreset=True)
         self.num_envs = num_envs
         self.render_mode = render_mode
         self.single_observation_space, self.single_action_space = _spaces(self.core)
@@ -208,7 +208,7 @@ class AerialHighwayVectorEnv(VectorEnv):
         if not self._started:
             raise RuntimeError("call reset() before step()")
         batch = _as_batch(actions, self.core)
-        res = self.core.step(check_actions(batch, self.core.alive, self.core.action_dims))
+        res = self.core.step(batch)
         terminated, truncated = _episode_ends(res)
         self._handover = res.handover.copy()
         everyone = np.ones(self.num_envs, dtype=bool)

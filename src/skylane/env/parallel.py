@@ -8,14 +8,13 @@ others are truncated together at the time limit. There is no autoreset here: aft
 exactly as the batched core's autoreset does, so the view and ``AerialHighwayCore`` give the same episodes
 from the same seed.
 
-This module also holds what the Gymnasium views (``skylane.env.gym``) share with it: config resolution, action
-checks and :class:`ViewCore`.
+This module also holds the config resolution that the Gymnasium views (``skylane.env.gym``) share with it.
 """
 
 from __future__ import annotations
 
 import os
-from collections.abc import Mapping, Sequence
+from collections.abc import Mapping
 from typing import Any, ClassVar
 
 import gymnasium
@@ -23,11 +22,9 @@ import numpy as np
 from pettingzoo import ParallelEnv
 
 from skylane.config import SkylaneConfig, load_config, with_overrides
-from skylane.env.core import AerialHighwayCore, StepResult
+from skylane.env.core import AerialHighwayCore
 
-__all__ = ["AerialHighwayParallelEnv", "ViewCore", "check_actions", "resolve_config"]
-
-ACTION_BRANCHES = ("transport", "communication")
+__all__ = ["AerialHighwayParallelEnv", "resolve_config"]
 
 
 def resolve_config(
@@ -50,73 +47,6 @@ def resolve_config(
     if not overrides:
         return config
     return with_overrides(config, {name.replace("__", "."): value for name, value in overrides.items()})
-
-
-class ViewCore(AerialHighwayCore):
-    """The core, optionally without autoreset, plus ``new_episodes()``: what the single-episode views need.
-
-    With ``autoreset=False`` an env copy whose episode ended keeps its final state (``obs`` equals
-    ``next_obs``) so that the final frame can be rendered and the final observation handed out;
-    ``new_episodes()`` then does what the autoreset would have done, drawing from the same generators in the
-    same order, so episode n of a view equals episode n of an autoresetting core with the same seed.
-    """
-
-    def __init__(self, config: SkylaneConfig | None = None, n_envs: int = 1, autoreset: bool = True):
-        super().__init__(config, n_envs)
-        self.autoreset = autoreset
-        self._deferring = False  # inside step() of a copy that must not autoreset
-        self._skip_observe = False
-
-    def step(self, actions: np.ndarray, autopilot: np.ndarray | None = None) -> StepResult:
-        self._deferring = not self.autoreset
-        try:
-            return super().step(actions, autopilot)
-        finally:
-            self._deferring = self._skip_observe = False
-
-    def _reset_envs(self, envs: np.ndarray) -> None:
-        if self._deferring:  # the core's autoreset: leave the final state in place (and do not re-observe it)
-            self._skip_observe = True
-            return
-        super()._reset_envs(envs)
-
-    def _observe(self, envs: np.ndarray) -> None:
-        if self._skip_observe:
-            self._skip_observe = False
-            return
-        super()._observe(envs)
-
-    def new_episodes(self) -> tuple[np.ndarray, np.ndarray]:
-        """Start the next episode of every env copy from its running generator; (obs, mask) as reset()."""
-        if not self.rngs:
-            return self.reset()
-        envs = np.arange(self.n_envs)
-        self._reset_envs(envs)
-        self._observe(envs)
-        return self._obs.copy(), self.action_mask()
-
-
-def check_actions(actions: np.ndarray, live: np.ndarray, action_dims: Sequence[int]) -> np.ndarray:
-    """Validate int actions [E, U, 2] of the ``live`` [E, U] UAVs against MultiDiscrete(action_dims); returns
-    int64.
-
-    The error names the env copy, the UAV and the branch, which the core's own check cannot do for a view's
-    user. Actions of UAVs that are not live are ignored (by the core), so they are not checked.
-    """
-    actions = np.asarray(actions)
-    if actions.dtype == np.bool_ or not np.issubdtype(actions.dtype, np.integer):
-        raise ValueError(
-            f"actions have dtype {actions.dtype}: expected integers (meta-action, candidate index)"
-        )
-    for d, (branch, n) in enumerate(zip(ACTION_BRANCHES, action_dims, strict=True)):
-        bad = live & ((actions[..., d] < 0) | (actions[..., d] >= n))
-        if bad.any():
-            e, k = np.argwhere(bad)[0]
-            raise ValueError(
-                f"{branch} action {int(actions[e, k, d])} of UAV {k} (env copy {e}) is out of range: "
-                f"allowed 0..{n - 1}"
-            )
-    return actions.astype(np.int64, copy=False)
 
 
 class AerialHighwayParallelEnv(ParallelEnv):
@@ -147,10 +77,11 @@ class AerialHighwayParallelEnv(ParallelEnv):
         if render_mode not in (None, *self.metadata["render_modes"]):
             raise ValueError(f"render_mode {render_mode!r} is unknown: allowed None, 'rgb_array'")
         self.config = resolve_config(config, **overrides)
-        self.core = ViewCore(self.config, n_envs=1, autoreset=False)
+        self.core = AerialHighwayCore(self.config, n_envs=1, autoreset=False)
         self.render_mode = render_mode
         self.possible_agents = [f"uav_{k}" for k in range(self.core.n_uavs)]
         self.agents: list[str] = []
+        self._live_set: set[str] = set()
         self._index = {agent: k for k, agent in enumerate(self.possible_agents)}
         # the same space object on every call (the API test requires it; action-space seeding relies on it)
         self._obs_spaces = {
@@ -182,7 +113,7 @@ class AerialHighwayParallelEnv(ParallelEnv):
     ) -> tuple[dict[str, np.ndarray], dict[str, dict[str, Any]]]:
         """A new episode: ``seed`` reseeds the core; None continues its generator (config.seed at first)."""
         obs, mask = self.core.reset(seed) if seed is not None else self.core.new_episodes()
-        self.agents = self.possible_agents[:]
+        self._set_agents(self.possible_agents[:])
         self._handover[:] = False
         serving = self.core.serving[0]
         infos = {
@@ -193,54 +124,75 @@ class AerialHighwayParallelEnv(ParallelEnv):
 
     def step(self, actions: Mapping[str, Any]) -> tuple[dict, dict, dict, dict, dict]:
         """One slot; ``actions`` maps every live agent to its (meta-action, candidate index)."""
-        if not self.agents:
+        live = self.agents
+        if not live:
             raise RuntimeError("no live agents: call reset() to start an episode")
+        if actions.keys() != self._live_set:
+            self._explain_agents(actions)
+        try:
+            a = np.array([actions[agent] for agent in live])
+        except ValueError:  # ragged: some agent's action has another shape
+            a = None
+        if (
+            a is None
+            or a.shape != (len(live), 2)
+            or a.dtype == np.bool_
+            or not np.issubdtype(a.dtype, np.integer)
+        ):
+            self._explain_action(actions)
+        ks = [self._index[agent] for agent in live]
+        batch = np.zeros((1, self.core.n_uavs, 2), dtype=np.int64)
+        batch[0, ks] = a
+        res = self.core.step(batch)
+
+        # Python scalars once per array, not per agent: this loop is most of the view's cost per slot
+        r_tran, r_tele = res.r_tran[0].tolist(), res.r_tele[0].tolist()
+        term, trunc = res.terminated[0].tolist(), res.truncated[0].tolist()
+        serving, handover = res.serving[0].tolist(), res.handover[0].tolist()
+        next_obs, masks = res.next_obs[0], res.next_mask[0].astype(np.int8)
+        obs, rewards, terms, truncs, infos = {}, {}, {}, {}, {}
+        for agent, k in zip(live, ks, strict=True):
+            obs[agent] = next_obs[k]  # the true successor, never an autoreset's first observation
+            rewards[agent] = r_tran[k] + r_tele[k]
+            terms[agent], truncs[agent] = term[k], trunc[k]
+            infos[agent] = {
+                "r_tran": r_tran[k],
+                "r_tele": r_tele[k],
+                "serving_bs": serving[k],
+                "handover": handover[k],
+                "action_mask": masks[k],
+            }
+            if res.episodes:
+                infos[agent]["episode"] = dict(res.episodes[0])
+        self._handover = res.handover[0].copy()
+        self._set_agents([agent for agent in live if not (terms[agent] or truncs[agent])])
+        return obs, rewards, terms, truncs, infos
+
+    def _set_agents(self, agents: list[str]) -> None:
+        self.agents = agents
+        self._live_set = set(agents)
+
+    def _explain_agents(self, actions: Mapping[str, Any]) -> None:
+        """Raise the error for an action dict whose keys are not exactly the live agents."""
         for agent in actions:
             self._check_known(agent)
-        dead = sorted(set(actions) - set(self.agents))
+        dead = sorted(set(actions) - self._live_set)
         if dead:
             raise ValueError(f"actions for agents that are done: {dead}; live agents: {self.agents}")
-        missing = [a for a in self.agents if a not in actions]
-        if missing:
-            raise ValueError(
-                f"no action for the live agents {missing}: give one for every agent in env.agents"
-            )
+        missing = [agent for agent in self.agents if agent not in actions]
+        raise ValueError(f"no action for the live agents {missing}: give one for every agent in env.agents")
 
-        U = self.core.n_uavs
-        batch = np.zeros((1, U, 2), dtype=np.int64)
-        live = np.zeros((1, U), dtype=bool)
-        for agent, action in actions.items():
-            a = np.asarray(action)
+    def _explain_action(self, actions: Mapping[str, Any]) -> None:
+        """Raise the error for the first live agent whose action is not two integers."""
+        for agent in self.agents:
+            a = np.asarray(actions[agent])
             if a.shape != (2,):
                 raise ValueError(
                     f"action of {agent} has shape {a.shape}: expected (2,) = (meta-action, candidate index)"
                 )
             if a.dtype == np.bool_ or not np.issubdtype(a.dtype, np.integer):
                 raise ValueError(f"action of {agent} has dtype {a.dtype}: expected integers")
-            k = self._index[agent]
-            batch[0, k], live[0, k] = a, True
-        res = self.core.step(check_actions(batch, live, self.core.action_dims))
-
-        stepped = self.agents
-        obs, rewards, terms, truncs, infos = {}, {}, {}, {}, {}
-        for agent in stepped:
-            k = self._index[agent]
-            obs[agent] = res.next_obs[0, k]  # the true successor, never an autoreset's first observation
-            rewards[agent] = float(res.r_tran[0, k]) + float(res.r_tele[0, k])
-            terms[agent] = bool(res.terminated[0, k])
-            truncs[agent] = bool(res.truncated[0, k])
-            infos[agent] = {
-                "r_tran": float(res.r_tran[0, k]),
-                "r_tele": float(res.r_tele[0, k]),
-                "serving_bs": int(res.serving[0, k]),
-                "handover": bool(res.handover[0, k]),
-                "action_mask": res.next_mask[0, k].astype(np.int8),
-            }
-            if res.episodes:
-                infos[agent]["episode"] = dict(res.episodes[0])
-        self._handover = res.handover[0].copy()
-        self.agents = [a for a in stepped if not (terms[a] or truncs[a])]
-        return obs, rewards, terms, truncs, infos
+        raise ValueError("actions are not one (meta-action, candidate index) pair of integers per agent")
 
     def render(self) -> np.ndarray | None:
         """The paper's Fig. 1 top view of the current slot as an RGB array (render_mode "rgb_array")."""

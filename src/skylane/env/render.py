@@ -60,9 +60,8 @@ class AerialHighwayRenderer:
         self.fig = Figure(figsize=figsize, dpi=dpi, facecolor="white")
         self.canvas = FigureCanvasAgg(self.fig)
         self._layout_key: bytes | None = None
-        self._background: Any = (
-            None  # the static pixels (axes, ticks, legend, sectors), blitted under each frame
-        )
+        # the static pixels (axes, ticks, legend, sectors), blitted under each frame
+        self._background: Any = None
         self._build()
         # what changes from frame to frame is drawn over the cached background (blitting): a full matplotlib
         # draw spends most of its time laying out the static tick labels and legend text again
@@ -150,9 +149,8 @@ class AerialHighwayRenderer:
         self.caption = fig.text(0.055, 0.975, "", fontsize=10, va="top")
 
         st = self.ax_strip = fig.add_axes((0.055, 0.06, 0.925, 0.19))
-        st.set_ylim(
-            band[1] + hw.lane_width_m * 0.35, band[0] - hw.lane_width_m * 1.4
-        )  # headroom for the labels
+        headroom = hw.lane_width_m * 1.4  # above lane 0, for the UAV labels
+        st.set_ylim(band[1] + hw.lane_width_m * 0.35, band[0] - headroom)
         st.set_facecolor("#e4e4e4")
         st.tick_params(labelsize=8)
         st.set_xlabel("x [m] (true scale; lateral scale stretched)", fontsize=8, labelpad=1)
@@ -200,8 +198,8 @@ class AerialHighwayRenderer:
                 marker="*",
                 ls="none",
                 color=FLASH_COLOR,
-                markeredgecolor="black",
-                markersize=11,
+                mec="black",
+                ms=11,
                 label="handover (ring: new BS)",
             ),
             Line2D([], [], marker="x", ls="none", color=CRASH_COLOR, markeredgewidth=2, label="collided"),
@@ -367,9 +365,9 @@ def render_episode(
     Returns the frames (the start, then one per slot, the final slot included) and the episode's SPEC.md
     section 8 metrics.
     """
-    from skylane.env.parallel import ViewCore
+    from skylane.env.core import AerialHighwayCore
 
-    core = ViewCore(config, n_envs=1, autoreset=False)  # keeps the final slot on screen
+    core = AerialHighwayCore(config, n_envs=1, autoreset=False)  # keeps the final slot on screen
     renderer = renderer or AerialHighwayRenderer(config)
     obs, mask = core.reset(seed)
     frames = [renderer.render(core, 0, caption=caption)]
@@ -489,14 +487,22 @@ def render_command(
             from skylane.agents import load_policy
         except ImportError:
             _fail("--checkpoint needs skylane.agents.load_policy, which this install does not have")
-        agent = load_policy(checkpoint)
+        try:
+            agent = load_policy(checkpoint)
+        except (ValueError, OSError) as err:  # CheckpointError is a ValueError
+            _fail(f"--checkpoint {checkpoint}: {err}")
+        if config is None:  # the scenario the agent was trained on (its observation size must match)
+            cfg = getattr(agent, "config", cfg)
         label = f"agent {checkpoint.name}"
     else:
         if policy not in POLICIES:
             _fail(f"--policy {policy!r} is unknown: allowed {', '.join(POLICIES)}")
         agent = make_policy(policy, cfg, seed=seed)
         label = f"policy {policy}"
-    frames, metrics = render_episode(cfg, agent, seed=seed, caption=f"skylane · {label} · seed {seed}")
+    try:
+        frames, metrics = render_episode(cfg, agent, seed=seed, caption=f"skylane · {label} · seed {seed}")
+    except ValueError as err:  # e.g. a checkpoint trained with another n_rf than --config's
+        _fail(str(err))
     write_video(frames, out, fps)
     typer.echo(f"{out}: {len(frames)} frames, {metrics['length']} slots")
     if frame is not None:

@@ -19,7 +19,9 @@ def transport_reward(
     return ((raw + w2) / (w1 + w2)).astype(np.float32)
 
 
-def comm_reward(norm_rate: np.ndarray, ho_probability: np.ndarray, connected: np.ndarray, w3: float) -> np.ndarray:
+def comm_reward(
+    norm_rate: np.ndarray, ho_probability: np.ndarray, connected: np.ndarray, w3: float
+) -> np.ndarray:
     """Eq. 14: r_tele = w3 R~_{i0 k} (1 - min(1, xi_k)); 0 when disconnected (an outage)."""
     r = w3 * norm_rate * (1.0 - np.minimum(1.0, ho_probability))
     return np.where(connected, r, 0.0).astype(np.float32)

@@ -7,7 +7,7 @@ import dataclasses
 import shlex
 import sys
 from pathlib import Path
-from typing import Annotated, Optional
+from typing import Annotated
 
 import typer
 
@@ -15,10 +15,11 @@ __all__ = ["reproduce_command", "sweep_command"]
 
 Backend = Annotated[str, typer.Option(help="local (worker processes, one per core) or ray")]
 Address = Annotated[
-    Optional[str], typer.Option(help="Ray cluster address (default: RAY_ADDRESS, else a local Ray)")
+    str | None, typer.Option(help="Ray cluster address (default: RAY_ADDRESS, else a local Ray)")
 ]
 Workers = Annotated[
-    Optional[int], typer.Option(help="parallel cells (default: one per core; 0 = in this process, local only)")
+    int | None,
+    typer.Option(help="parallel cells (default: one per core; 0 = in this process, local only)"),
 ]
 
 
@@ -33,20 +34,24 @@ def _command_line() -> str:
 
 def sweep_command(
     out: Annotated[Path, typer.Option(help="results folder (re-running resumes it)")],
-    grid: Annotated[Optional[Path], typer.Option(help="a grid TOML file ([grid] and [config] tables)")] = None,
-    config: Annotated[Optional[Path], typer.Option(help="base skylane config TOML (default: SPEC.md)")] = None,
-    algo: Annotated[Optional[list[str]], typer.Option(help="algorithm (repeatable): bdqn, bddqn, ddqn, sdb, "
-                                                           "max-sir, a3, greedy-wr, random")] = None,  # fmt: skip
-    speed: Annotated[Optional[list[float]], typer.Option(help="target speed v in m/s (repeatable)")] = None,
-    n_bs: Annotated[Optional[list[int]], typer.Option("--n-bs", help="number of BSs (repeatable)")] = None,
-    seeds: Annotated[Optional[int], typer.Option(help="seeds 0..N-1")] = None,
-    episodes: Annotated[Optional[int], typer.Option(help="training episodes per learned cell")] = None,
-    eval_episodes: Annotated[Optional[int], typer.Option(help="evaluation episodes per cell")] = None,
+    grid: Annotated[Path | None, typer.Option(help="a grid TOML file ([grid] and [config] tables)")] = None,
+    config: Annotated[Path | None, typer.Option(help="base skylane config TOML (default: SPEC.md)")] = None,
+    algo: Annotated[
+        list[str] | None,
+        typer.Option(help="algorithm (repeatable): bdqn, bddqn, ddqn, sdb, max-sir, a3, greedy-wr, random"),
+    ] = None,
+    speed: Annotated[list[float] | None, typer.Option(help="target speed v in m/s (repeatable)")] = None,
+    n_bs: Annotated[list[int] | None, typer.Option("--n-bs", help="number of BSs (repeatable)")] = None,
+    seeds: Annotated[int | None, typer.Option(help="seeds 0..N-1")] = None,
+    episodes: Annotated[int | None, typer.Option(help="training episodes per learned cell")] = None,
+    eval_episodes: Annotated[int | None, typer.Option(help="evaluation episodes per cell")] = None,
     backend: Backend = "local",
     address: Address = None,
     workers: Workers = None,
     retry_failed: Annotated[bool, typer.Option(help="re-run cells recorded as failed")] = False,
-    table_format: Annotated[str, typer.Option("--format", help="tidy tables: csv or parquet (needs pyarrow)")] = "csv",
+    table_format: Annotated[
+        str, typer.Option("--format", help="tidy tables: csv or parquet (needs pyarrow)")
+    ] = "csv",
     dry_run: Annotated[bool, typer.Option(help="list the cells and their status, run nothing")] = False,
     progress: Annotated[bool, typer.Option(help="show a progress bar over cells")] = True,
 ):
@@ -65,8 +70,14 @@ def sweep_command(
         spec = load_grid(grid) if grid else GridSpec()
         if config:
             spec = spec.replace(base=load_config(config))
-        spec = spec.replace(algos=algo or None, target_speeds=speed or None, n_bs=n_bs or None,
-                            seeds=seeds_from(seeds), episodes=episodes, eval_episodes=eval_episodes)  # fmt: skip
+        spec = spec.replace(
+            algos=algo or None,
+            target_speeds=speed or None,
+            n_bs=n_bs or None,
+            seeds=seeds_from(seeds),
+            episodes=episodes,
+            eval_episodes=eval_episodes,
+        )
         cells = spec.cells()
     except (ConfigError, ValueError, OSError) as err:
         _fail(str(err))
@@ -77,44 +88,61 @@ def sweep_command(
             typer.echo(f"{cell.key}  {cell.label:<28} {status}")
         return
     try:
-        executor = make_executor(backend, workers=workers, address=address) if store.pending(cells, retry_failed) \
-            else None  # fmt: skip
+        executor = (
+            make_executor(backend, workers=workers, address=address)
+            if store.pending(cells, retry_failed)
+            else None
+        )
     except (RuntimeError, ValueError) as err:
         _fail(str(err))
     try:
-        report = run_sweep(cells, out, executor=executor, retry_failed=retry_failed, progress=progress,
-                           table_format=table_format)  # fmt: skip
+        report = run_sweep(
+            cells,
+            out,
+            executor=executor,
+            retry_failed=retry_failed,
+            progress=progress,
+            table_format=table_format,
+        )
     finally:
         if executor is not None:
             executor.close()
-    typer.echo(f"{len(report.ran)} cells run, {len(report.skipped)} already done, {len(report.failed)} failed "
-               f"({report.wall_s:.1f} s); tables: {', '.join(str(p) for p in report.tables.values())}")  # fmt: skip
+    typer.echo(
+        f"{len(report.ran)} cells run, {len(report.skipped)} already done, {len(report.failed)} failed "
+        f"({report.wall_s:.1f} s); tables: {', '.join(str(p) for p in report.tables.values())}"
+    )
     if report.failed:
         typer.echo(f"failed cells are recorded in {out}/cells/*/failed.json; re-run them with --retry-failed")
         raise typer.Exit(1)
 
 
 def reproduce_command(
-    out: Annotated[Optional[Path], typer.Option(help="results folder (default: results/<budget>)")] = None,
-    quick: Annotated[bool, typer.Option("--quick", help="the reduced budget (< 10 min on 2 cores); default")] = False,
+    out: Annotated[Path | None, typer.Option(help="results folder (default: results/<budget>)")] = None,
+    quick: Annotated[
+        bool, typer.Option("--quick", help="the reduced budget (< 10 min on 2 cores); default")
+    ] = False,
     full: Annotated[bool, typer.Option("--full", help="the paper's budget: 2000 episodes, 5 seeds")] = False,
-    episodes: Annotated[Optional[int], typer.Option(help="override the budget's training episodes")] = None,
-    seeds: Annotated[Optional[int], typer.Option(help="override the budget's number of seeds")] = None,
-    eval_episodes: Annotated[Optional[int], typer.Option(help="override the budget's evaluation episodes")] = None,
+    episodes: Annotated[int | None, typer.Option(help="override the budget's training episodes")] = None,
+    seeds: Annotated[int | None, typer.Option(help="override the budget's number of seeds")] = None,
+    eval_episodes: Annotated[
+        int | None, typer.Option(help="override the budget's evaluation episodes")
+    ] = None,
     backend: Backend = "local",
     address: Address = None,
     workers: Workers = None,
     progress: Annotated[bool, typer.Option(help="show a progress bar over cells")] = True,
 ):
-    """Re-run the paper's Fig. 3, 4 and 5 experiments, draw every panel and write OUT/REPORT.md, which says claim by
-    claim (SPEC.md section 9) whether it holds. Re-running the same command resumes it."""
+    """Re-run the paper's Fig. 3, 4 and 5 experiments, draw every panel and write OUT/REPORT.md, which says
+    claim by claim (SPEC.md section 9) whether it holds. Re-running the same command resumes it."""
     from skylane.experiments.executors import make_executor
     from skylane.experiments.reproduce import FULL, QUICK, reproduce
 
     if quick and full:
         _fail("choose one of --quick and --full")
     budget = FULL if full else QUICK
-    changes = {k: v for k, v in (("episodes", episodes), ("seeds", seeds), ("eval_episodes", eval_episodes)) if v}
+    changes = {
+        k: v for k, v in (("episodes", episodes), ("seeds", seeds), ("eval_episodes", eval_episodes)) if v
+    }
     if changes:
         budget = dataclasses.replace(budget, name=f"{budget.name} (modified)", **changes)
     out = out or Path("results") / budget.name.split()[0]

@@ -1,17 +1,17 @@
 """Where the cells of a sweep run: in this process, in local worker processes, or as Ray tasks.
 
 Every executor takes jobs ``(cell, work_dir, run_cell)`` and yields one
-:class:`~skylane.experiments.store.CellOutcome` per job as soon as it finishes (in completion order). A job that
-raises, or whose worker dies, still yields an outcome (``ok = False``, with the traceback), so one bad cell never
-stops the others.
+:class:`~skylane.experiments.store.CellOutcome` per job as soon as it finishes (in completion order). A job
+that raises, or whose worker dies, still yields an outcome (``ok = False``, with the traceback), so one bad
+cell never stops the others.
 
 - ``InlineExecutor``: in this process, one cell after the other (debugging, tests).
 - ``LocalExecutor``: a ``ProcessPoolExecutor`` with the ``spawn`` start method (a fork of a process that holds
   torch / numba thread pools can deadlock) and one single-threaded worker per core.
 - ``RayExecutor``: each cell a Ray task with ``num_cpus = 1``; ``ray.init(address)`` joins a running cluster
-  (``--address`` or ``RAY_ADDRESS``), else starts a local Ray with the machine's cores. On a cluster, skylane must
-  be installed on every node and the results folder should be on a shared file system (checkpoints of a resumed
-  cell are looked up in its work folder).
+  (``--address`` or ``RAY_ADDRESS``), else starts a local Ray with the machine's cores. On a cluster, skylane
+  must be installed on every node and the results folder should be on a shared file system (checkpoints of a
+  resumed cell are looked up in its work folder).
 """
 
 from __future__ import annotations
@@ -35,7 +35,8 @@ Job = tuple[Cell, str, RunCell]
 
 
 def _lost(cell: Cell, start: float, what: str) -> CellOutcome:
-    """The outcome of a job whose worker never reported back (it died, or its result could not be unpickled)."""
+    """The outcome of a job whose worker never reported back (it died, or its result could not be
+    unpickled)."""
     error = f"{what}\n{traceback.format_exc()}"
     return CellOutcome(cell.key, False, time.perf_counter() - start, error=error, host="?")
 
@@ -86,8 +87,8 @@ class LocalExecutor:
                     yield future.result()
                 except cf.process.BrokenProcessPool:
                     broken = True
-                    # a worker died (out of memory, a crash in native code): which cell killed it is unknown, so
-                    # every cell in flight is recorded as failed and can be re-run with --retry-failed
+                    # a worker died (out of memory, a crash in native code): which cell killed it is unknown,
+                    # so every cell in flight is recorded as failed and can be re-run with --retry-failed
                     yield _lost(cell, start, "the worker process died while this cell was running or queued")
                 except Exception:
                     yield _lost(cell, start, "the cell's result could not be received from its worker")
@@ -111,10 +112,13 @@ def _ray_job(cell: Cell, work_dir: str, run_cell: RunCell) -> CellOutcome:
 
 
 class RayExecutor:
-    """Each cell a Ray task (``num_cpus = 1``). ``address``: a running cluster (default: ``RAY_ADDRESS``); without
-    one, a local Ray is started with ``num_cpus`` (default: the machine's cores) and shut down by :meth:`close`."""
+    """Each cell a Ray task (``num_cpus = 1``). ``address``: a running cluster (default: ``RAY_ADDRESS``);
+    without one, a local Ray is started with ``num_cpus`` (default: the machine's cores) and shut down by
+    :meth:`close`."""
 
-    def __init__(self, address: str | None = None, num_cpus: int | None = None, runtime_env: dict | None = None):
+    def __init__(
+        self, address: str | None = None, num_cpus: int | None = None, runtime_env: dict | None = None
+    ):
         try:
             import ray
         except ImportError:

@@ -3,14 +3,14 @@
 What each kind of panel shows (the statistic is always taken across seeds, the unit of replication):
 
 - learning curves ("curve"): each seed's per-episode metric is smoothed with a trailing moving average of
-  ``window`` episodes (entry t = mean of episodes t - window + 1 .. t); the line is the interquartile mean (IQM)
-  across seeds of the smoothed curves and the shaded band its 95% percentile bootstrap interval;
+  ``window`` episodes (entry t = mean of episodes t - window + 1 .. t); the line is the interquartile mean
+  (IQM) across seeds of the smoothed curves and the shaded band its 95% percentile bootstrap interval;
 - bar charts ("bars", "by_n_bs"): each seed contributes the mean over its evaluation episodes (greedy policy,
-  unseen episodes); the bar is the IQM across seeds, the error bar its 95% percentile bootstrap interval, and the
-  dots are the individual seeds (so a disagreement between seeds is visible, not only summarised).
+  unseen episodes); the bar is the IQM across seeds, the error bar its 95% percentile bootstrap interval, and
+  the dots are the individual seeds (so a disagreement between seeds is visible, not only summarised).
 
-The IQM equals the mean for fewer than 4 seeds; with 5 seeds it is the mean of the middle 3, which is robust to a
-single diverged training run.
+The IQM equals the mean for fewer than 4 seeds; with 5 seeds it is the mean of the middle 3, which is robust
+to a single diverged training run.
 """
 
 from __future__ import annotations
@@ -71,7 +71,7 @@ def _curve_panel(ax, results: Results, panel: Panel, window: int) -> None:
 
 def _bars(ax, groups: Sequence[tuple[str, str, np.ndarray]], positions: np.ndarray, width: float) -> bool:
     drawn = False
-    for (label, algo, values), x in zip(groups, positions):
+    for (label, algo, values), x in zip(groups, positions, strict=True):
         if values.size == 0:
             continue
         ci = bootstrap_ci(values, STATISTIC)
@@ -85,8 +85,10 @@ def _bars(ax, groups: Sequence[tuple[str, str, np.ndarray]], positions: np.ndarr
 
 
 def _bar_panel(ax, results: Results, panel: Panel) -> None:
-    groups = [(s.label, s.algo, results.eval_values(panel.metric, s.algo, s.target_speed, s.n_bs).values)
-              for s in panel.series]  # fmt: skip
+    groups = [
+        (s.label, s.algo, results.eval_values(panel.metric, s.algo, s.target_speed, s.n_bs).values)
+        for s in panel.series
+    ]
     x = np.arange(len(groups))
     if not _bars(ax, groups, x, 0.7):
         _no_data(ax)
@@ -97,9 +99,14 @@ def _by_n_bs_panel(ax, results: Results, panel: Panel, n_bs_values: Sequence[int
     width = 0.8 / len(panel.series)
     drawn = False
     for k, s in enumerate(panel.series):
-        groups = [(s.label if i == 0 else "_", s.algo, results.eval_values(panel.metric, s.algo, s.target_speed,
-                                                                            n).values)
-                  for i, n in enumerate(n_bs_values)]  # fmt: skip
+        groups = [
+            (
+                s.label if i == 0 else "_",
+                s.algo,
+                results.eval_values(panel.metric, s.algo, s.target_speed, n).values,
+            )
+            for i, n in enumerate(n_bs_values)
+        ]
         x = np.arange(len(n_bs_values)) + (k - (len(panel.series) - 1) / 2) * width
         drawn |= _bars(ax, groups, x, width)
     ax.set_xticks(np.arange(len(n_bs_values)), [str(n) for n in n_bs_values])
@@ -125,7 +132,9 @@ def draw_panel(ax, results: Results, panel: Panel, window: int, n_bs_values: Seq
     ax.grid(alpha=0.3)
 
 
-def write_figures(results: Results, exps: Sequence[Experiment], out_dir: str | Path, window: int) -> list[Path]:
+def write_figures(
+    results: Results, exps: Sequence[Experiment], out_dir: str | Path, window: int
+) -> list[Path]:
     """One PNG and one PDF per panel, and ``overview.png`` / ``.pdf`` with every panel (3 per row)."""
     plt = _pyplot()
     out_dir = Path(out_dir)
@@ -134,13 +143,13 @@ def write_figures(results: Results, exps: Sequence[Experiment], out_dir: str | P
     written: list[Path] = []
     panels = [(exp.name, p) for exp in exps for p in exp.panels]
     for exp_name, panel in panels:
-        fig, ax = plt.subplots(figsize=(5.0, 3.6), layout="constrained")
+        fig, ax = plt.subplots(figsize=(5.0, 3.6))
         draw_panel(ax, results, panel, window, n_bs_of[exp_name])
         written += _save(fig, out_dir / panel.name)
         plt.close(fig)
     rows = (len(panels) + 2) // 3
-    fig, axes = plt.subplots(rows, 3, figsize=(15, 3.8 * rows), layout="constrained", squeeze=False)
-    for ax, (exp_name, panel) in zip(axes.flat, panels):
+    fig, axes = plt.subplots(rows, 3, figsize=(15, 3.8 * rows), squeeze=False)
+    for ax, (exp_name, panel) in zip(axes.flat, panels, strict=False):  # the grid may have spare axes
         draw_panel(ax, results, panel, window, n_bs_of[exp_name])
     for ax in list(axes.flat)[len(panels) :]:
         ax.set_visible(False)
@@ -150,6 +159,8 @@ def write_figures(results: Results, exps: Sequence[Experiment], out_dir: str | P
 
 
 def _save(fig, stem: Path) -> list[Path]:
+    # one layout pass for both formats (constrained layout would redo it at every savefig)
+    fig.tight_layout()
     paths = []
     for ext in ("png", "pdf"):
         path = stem.with_suffix(f".{ext}")

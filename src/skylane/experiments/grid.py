@@ -1,14 +1,14 @@
 """Experiment grids: algorithm x target speed x number of BSs x seed, each cell one train-then-evaluate run.
 
-A cell is identified by a hash of everything that determines its result: the resolved scenario + learner config
-(``SkylaneConfig.to_dict()``), the algorithm, the training and evaluation budget and skylane's version. Two sweeps
-that ask for the same cell share its result; changing any config value, the budget or skylane's version makes a
-new cell.
+A cell is identified by a hash of everything that determines its result: the resolved scenario + learner
+config (``SkylaneConfig.to_dict()``), the algorithm, the training and evaluation budget and skylane's version.
+Two sweeps that ask for the same cell share its result; changing any config value, the budget or skylane's
+version makes a new cell.
 
-Seeds: a cell with seed ``s`` trains with ``config.seed = s`` and is evaluated on episodes drawn from the root seed
-``EVAL_SEED_OFFSET + s``, a root no training run uses, so the greedy policy is scored on episodes it never saw
-(SPEC.md section 9). Every algorithm with seed ``s`` is evaluated on the same episodes (common random numbers),
-which makes the comparison of two algorithms a paired one.
+Seeds: a cell with seed ``s`` trains with ``config.seed = s`` and is evaluated on episodes drawn from the root
+seed ``EVAL_SEED_OFFSET + s``, a root no training run uses, so the greedy policy is scored on episodes it
+never saw (SPEC.md section 9). Every algorithm with seed ``s`` is evaluated on the same episodes (common
+random numbers), which makes the comparison of two algorithms a paired one.
 """
 
 from __future__ import annotations
@@ -136,9 +136,9 @@ def _as_list(name: str, value: Any, kind: type) -> tuple[Any, ...]:
     for v in values:
         if kind is float and isinstance(v, (int, float)) and not isinstance(v, bool):
             out.append(float(v))
-        elif kind is int and isinstance(v, int) and not isinstance(v, bool):
-            out.append(v)
-        elif kind is str and isinstance(v, str):
+        elif (kind is int and isinstance(v, int) and not isinstance(v, bool)) or (
+            kind is str and isinstance(v, str)
+        ):
             out.append(v)
         else:
             raise ValueError(f"grid axis '{name}' has {v!r}: expected {kind.__name__} values")
@@ -190,8 +190,8 @@ _GRID_KEYS = {"algos", "target_speeds", "n_bs", "seeds", "episodes", "eval_episo
 
 
 def load_grid(path: str | Path) -> GridSpec:
-    """A grid from TOML: a ``[grid]`` table (the GridSpec fields; ``config`` = a base config file, relative to the
-    grid file) and an optional ``[config]`` table, a partial skylane config applied on top of the base.
+    """A grid from TOML: a ``[grid]`` table (the GridSpec fields; ``config`` = a base config file, relative to
+    the grid file) and an optional ``[config]`` table, a partial skylane config applied on top of the base.
 
     Example::
 

@@ -1,22 +1,7 @@
 """``DIR/REPORT.md``: the scenario, the budget and provenance, then one row per claim of the paper (SPEC.md
 section 9) with the paper's figure, skylane's measurement with its 95% bootstrap interval, and a verdict.
 
-Every measured quantity is a function of across-seed aggregates (the IQM of per-seed values, see
-:mod:`skylane.experiments.stats`); its interval comes from applying the same function to the bootstrap replicates
-(resampling seeds, paired across groups whose seeds line up). Verdict rules, decided by the interval alone:
-
-- direction ("A beats B", "falls", "peaks", quantity q claimed > 0): **holds** if the whole interval is > 0,
-  **does not hold** if it is <= 0, otherwise inconclusive;
-- bound ("below 1%"): holds if the interval's upper end is below the bound, does not hold if its lower end is at
-  or above it, otherwise inconclusive;
-- "stays" (no trend): holds if the interval lies inside +-5% relative change, does not hold if it lies outside,
-  otherwise inconclusive;
-- magnitude (the paper's "+16.7%"): holds if the paper's value is inside the interval and the interval excludes
-  0, does not hold if the paper's value is outside the interval, otherwise inconclusive;
-- any comparison with fewer than ``MIN_SEEDS`` seeds in a group is inconclusive (a percentile bootstrap over 1-2
-  seeds cannot be wider than their range);
-- a claim made of several comparisons holds if all of them hold, does not hold if any does not, otherwise it is
-  inconclusive.
+The verdict rules are ``VERDICT_RULES`` (printed in every report).
 """
 
 from __future__ import annotations
@@ -52,6 +37,25 @@ HOLDS, FAILS, INCONCLUSIVE = "holds", "does not hold", "inconclusive at this bud
 MIN_SEEDS = 3
 FLAT_BAND = 0.05  # "stays the same": within +-5% relative change over the BS range
 STATISTIC = "iqm"
+
+VERDICT_RULES = """\
+Every quantity is a function of across-seed aggregates (the interquartile mean, IQM, of per-seed values; the
+mean for fewer than 4 seeds); its 95% interval is the percentile interval of the same function over 4000
+bootstrap resamples of the seeds (paired across groups whose seeds line up: every algorithm with seed s is
+evaluated on the same episodes). The verdict depends on the interval alone:
+
+- direction ("A beats B", "falls", "peaks": a quantity claimed > 0): **holds** if the whole interval is > 0,
+  **does not hold** if it is <= 0, otherwise inconclusive;
+- bound ("below 1%"): holds if the interval's upper end is below the bound, does not hold if its lower end
+  is at or above it, otherwise inconclusive;
+- "stays" (no trend): holds if the interval lies inside +-{flat:.0%} relative change over the BS range, does
+  not hold if it lies wholly outside, otherwise inconclusive;
+- magnitude (the paper's "+16.7%"): holds if the paper's value is inside the interval and the interval
+  excludes 0, does not hold if the paper's value is outside the interval, otherwise inconclusive;
+- fewer than {min_seeds} seeds in a group: inconclusive (a percentile bootstrap over 1-2 seeds cannot be
+  wider than their range);
+- a claim made of several comparisons holds if all of them hold, does not hold if any does not, otherwise it
+  is inconclusive."""
 
 
 def _enough(ci: Interval) -> bool:
@@ -92,7 +96,8 @@ def verdict_within(ci: Interval, lo: float, hi: float) -> str:
 
 
 def verdict_matches(ci: Interval, paper: float) -> str:
-    """The quantity equals the paper's value ``paper`` (a relative improvement, so its sign must be established)."""
+    """The quantity equals the paper's value ``paper`` (a relative improvement, so its sign must be
+    established)."""
     if not _enough(ci):
         return INCONCLUSIVE
     if not ci.lo <= paper <= ci.hi:
@@ -111,7 +116,8 @@ def combine(verdicts: Sequence[str]) -> str:
 
 
 def derived_interval(fn: Callable[..., np.ndarray], groups: Sequence[SeedValues], seed: int = 0) -> Interval:
-    """``fn`` of the groups' across-seed IQMs, with the percentile interval of ``fn`` over bootstrap replicates.
+    """``fn`` of the groups' across-seed IQMs, with the percentile interval of ``fn`` over bootstrap
+    replicates.
 
     The same bootstrap seed for every group: groups with the same seeds are resampled seed for seed (paired).
     """
@@ -182,55 +188,110 @@ def evaluate_claims(results: Results, n_bs_values: Sequence[int] = (5, 10, 15, 2
     for v in (10.0, 20.0):
         ci = derived_interval(lambda a: a, [late("ho_rate", "bddqn", v, 15)])
         comps.append(Comparison(f"BDDQN v={v:g}", ci, verdict_below(ci, 0.01), 100, "%"))
-    claims.append(Claim(1, "BDDQN's HO rate converges below 1% after about 1000 episodes", "Fig. 3(c)",
-                        "< 1% after ~1000 of 2000 episodes",
-                        "HO rate over the second half of training (IQM over seeds)", tuple(comps)))  # fmt: skip
+    claims.append(
+        Claim(
+            1,
+            "BDDQN's HO rate converges below 1% after about 1000 episodes",
+            "Fig. 3(c)",
+            "< 1% after ~1000 of 2000 episodes",
+            "HO rate over the second half of training (IQM over seeds)",
+            tuple(comps),
+        )
+    )
 
     comps = []
     for algo, name in (("bdqn", "BDQN"), ("bddqn", "BDDQN")):
         ci = derived_interval(np.subtract, [late("transport_return", algo, v, 15) for v in (10.0, 20.0)])
         comps.append(Comparison(f"{name}: v=10 minus v=20", ci, verdict_positive(ci)))
-    claims.append(Claim(2, "The transport reward falls as the target speed rises", "Fig. 3(a)",
-                        "lower at v = 20 than at v = 10",
-                        "transport return over the second half of training, v=10 minus v=20", tuple(comps)))  # fmt: skip
+    claims.append(
+        Claim(
+            2,
+            "The transport reward falls as the target speed rises",
+            "Fig. 3(a)",
+            "lower at v = 20 than at v = 10",
+            "transport return over the second half of training, v=10 minus v=20",
+            tuple(comps),
+        )
+    )
 
     comps = []
     for algo, name in (("bdqn", "BDQN"), ("bddqn", "BDDQN")):
         for other, oname in (("ddqn", "DDQN"), ("sdb", "SDB")):
-            for metric, short, fn in (("transport_return", "transport", _relative), ("comm_return", "comm",
-                                      _relative), ("ho_rate", "HO rate lower", _relative_drop)):  # fmt: skip
+            for metric, short, fn in (
+                ("transport_return", "transport", _relative),
+                ("comm_return", "comm", _relative),
+                ("ho_rate", "HO rate lower", _relative_drop),
+            ):
                 ci = derived_interval(fn, [ev(metric, algo, 10.0, 15), ev(metric, other, 10.0, 15)])
                 comps.append(Comparison(f"{name} vs {oname}: {short}", ci, verdict_positive(ci), 100, "%"))
-    claims.append(Claim(3, "BDDQN and BDQN beat DDQN and SDB on all three metrics at v = 10", "Fig. 4",
-                        "better on transport, communication and HO rate",
-                        "relative improvement of the evaluation means (IQM over seeds)", tuple(comps)))  # fmt: skip
+    claims.append(
+        Claim(
+            3,
+            "BDDQN and BDQN beat DDQN and SDB on all three metrics at v = 10",
+            "Fig. 4",
+            "better on transport, communication and HO rate",
+            "relative improvement of the evaluation means (IQM over seeds)",
+            tuple(comps),
+        )
+    )
 
     comps = []
-    for metric, short, fn, paper in (("transport_return", "transport", _relative, 0.167),
-                                     ("comm_return", "comm", _relative, 0.234),
-                                     ("ho_rate", "HO rate lower", _relative_drop, 0.109)):  # fmt: skip
+    for metric, short, fn, paper in (
+        ("transport_return", "transport", _relative, 0.167),
+        ("comm_return", "comm", _relative, 0.234),
+        ("ho_rate", "HO rate lower", _relative_drop, 0.109),
+    ):
         ci = derived_interval(fn, [ev(metric, "bddqn", 10.0, 15), ev(metric, "sdb", 10.0, 15)])
-        comps.append(Comparison(f"BDDQN vs SDB: {short} (paper {paper:.1%})", ci, verdict_matches(ci, paper), 100,
-                                "%"))  # fmt: skip
-    claims.append(Claim(4, "BDDQN vs SDB at v = 10: +16.7% transport, +23.4% communication, 10.9% lower HO rate",
-                        "Fig. 4", "+16.7% / +23.4% / -10.9%",
-                        "relative difference of the evaluation means; the paper's value inside the 95% CI",
-                        tuple(comps)))  # fmt: skip
+        comps.append(
+            Comparison(f"BDDQN vs SDB: {short} (paper {paper:.1%})", ci, verdict_matches(ci, paper), 100, "%")
+        )
+    claims.append(
+        Claim(
+            4,
+            "BDDQN vs SDB at v = 10: +16.7% transport, +23.4% communication, 10.9% lower HO rate",
+            "Fig. 4",
+            "+16.7% / +23.4% / -10.9%",
+            "relative difference of the evaluation means; the paper's value inside the 95% CI",
+            tuple(comps),
+        )
+    )
 
     x = np.asarray(n_bs_values, dtype=np.float64)
     change = _slope_change(x)
     comps = []
     for algo, name in (("bdqn", "BDQN"), ("bddqn", "BDDQN")):
-        ci = derived_interval(lambda *ys: -change(*ys), [ev("transport_return", algo, 10.0, n) for n in n_bs_values])
-        comps.append(Comparison(f"{name}: fall over {n_bs_values[0]}-{n_bs_values[-1]} BSs", ci,
-                                verdict_positive(ci), 100, "%"))  # fmt: skip
+        ci = derived_interval(
+            lambda *ys: -change(*ys), [ev("transport_return", algo, 10.0, n) for n in n_bs_values]
+        )
+        comps.append(
+            Comparison(
+                f"{name}: fall over {n_bs_values[0]}-{n_bs_values[-1]} BSs",
+                ci,
+                verdict_positive(ci),
+                100,
+                "%",
+            )
+        )
     ci = derived_interval(change, [ev("transport_return", "sdb", 10.0, n) for n in n_bs_values])
-    comps.append(Comparison(f"SDB: change over {n_bs_values[0]}-{n_bs_values[-1]} BSs (within +-5%)", ci,
-                            verdict_within(ci, -FLAT_BAND, FLAT_BAND), 100, "%"))  # fmt: skip
-    claims.append(Claim(5, "With more BSs the learned transport reward falls while SDB's stays", "Fig. 5(a)",
-                        "BDQN/BDDQN fall, SDB flat",
-                        "least-squares relative change of the evaluation transport return across the BS counts",
-                        tuple(comps)))  # fmt: skip
+    comps.append(
+        Comparison(
+            f"SDB: change over {n_bs_values[0]}-{n_bs_values[-1]} BSs (within +-5%)",
+            ci,
+            verdict_within(ci, -FLAT_BAND, FLAT_BAND),
+            100,
+            "%",
+        )
+    )
+    claims.append(
+        Claim(
+            5,
+            "With more BSs the learned transport reward falls while SDB's stays",
+            "Fig. 5(a)",
+            "BDQN/BDDQN fall, SDB flat",
+            "least-squares relative change of the evaluation transport return across the BS counts",
+            tuple(comps),
+        )
+    )
 
     comps = []
     others = [n for n in n_bs_values if n != 15]
@@ -239,14 +300,28 @@ def evaluate_claims(results: Results, n_bs_values: Sequence[int] = (5, 10, 15, 2
             groups = [ev("comm_return", algo, 10.0, 15)] + [ev("comm_return", algo, 10.0, n) for n in others]
             ci = derived_interval(lambda y15, *ys: y15 - np.max(np.stack(ys), axis=0), groups)
             comps.append(Comparison(f"{name}: 15 BSs minus the best other", ci, verdict_positive(ci)))
-    claims.append(Claim(6, "The communication reward peaks at 15 BSs", "Fig. 5(b)", "maximum at 15 BSs",
-                        "evaluation communication return at 15 BSs minus the highest at another BS count",
-                        tuple(comps)))  # fmt: skip
+    claims.append(
+        Claim(
+            6,
+            "The communication reward peaks at 15 BSs",
+            "Fig. 5(b)",
+            "maximum at 15 BSs",
+            "evaluation communication return at 15 BSs minus the highest at another BS count",
+            tuple(comps),
+        )
+    )
 
     ci = derived_interval(np.subtract, [late("ho_rate", "bddqn", 10.0, n) for n in (5, 15)])
-    claims.append(Claim(7, "BDDQN's HO rate with 5 BSs is above that with 15", "Fig. 5(c)", "higher with 5 BSs",
-                        "HO rate over the second half of training, 5 BSs minus 15 BSs",
-                        (Comparison("BDDQN: 5 minus 15 BSs", ci, verdict_positive(ci), 100, " pp"),)))  # fmt: skip
+    claims.append(
+        Claim(
+            7,
+            "BDDQN's HO rate with 5 BSs is above that with 15",
+            "Fig. 5(c)",
+            "higher with 5 BSs",
+            "HO rate over the second half of training, 5 BSs minus 15 BSs",
+            (Comparison("BDDQN: 5 minus 15 BSs", ci, verdict_positive(ci), 100, " pp"),),
+        )
+    )
     return claims
 
 
@@ -259,8 +334,9 @@ def _fmt_s(seconds: float) -> str:
     return f"{seconds:.0f} s ({seconds / 60:.1f} min)" if seconds < 7200 else f"{seconds / 3600:.2f} h"
 
 
-def render_report(claims: Sequence[Claim], meta: dict[str, Any], scenario: dict[str, Any],
-                  figures: Sequence[str]) -> str:  # fmt: skip
+def render_report(
+    claims: Sequence[Claim], meta: dict[str, Any], scenario: dict[str, Any], figures: Sequence[str]
+) -> str:
     """The Markdown text of REPORT.md."""
     budget = meta.get("budget", {})
     lines = [
@@ -269,8 +345,9 @@ def render_report(claims: Sequence[Claim], meta: dict[str, Any], scenario: dict[
         f"Command: `{meta.get('command', '')}`  ",
         f"skylane {meta.get('skylane', '')}, commit `{meta.get('commit', 'unknown')}`  ",
         f"Machine: {meta.get('machine', '')}, Python {meta.get('python', '')}  ",
-        f"Wall time: {_fmt_s(meta.get('wall_s', 0.0))} for this invocation (sweep {_fmt_s(meta.get('sweep_wall_s'))});"
-        f" the cells' own compute time adds up to {_fmt_s(meta.get('cell_compute_s', 0.0))}.",
+        f"Wall time: {_fmt_s(meta.get('wall_s', 0.0))} for this invocation "
+        f"(sweep {_fmt_s(meta.get('sweep_wall_s'))}); the cells' own compute time adds up to "
+        f"{_fmt_s(meta.get('cell_compute_s', 0.0))}.",
         "",
         "## Scenario and budget",
         "",
@@ -280,9 +357,10 @@ def render_report(claims: Sequence[Claim], meta: dict[str, Any], scenario: dict[
     for key, value in scenario.items():
         lines.append(f"| {key} | {value} |")
     lines += [
-        f"| budget | `{budget.get('name', '')}`: {budget.get('episodes')} training episodes per learned cell, "
-        f"{budget.get('seeds')} seeds, {budget.get('eval_episodes')} evaluation episodes per cell (greedy policy, "
-        f"seeds never used in training), curves smoothed over {budget.get('smooth_window')} episodes |",
+        f"| budget | `{budget.get('name', '')}`: {budget.get('episodes')} training episodes per learned "
+        f"cell, {budget.get('seeds')} seeds, {budget.get('eval_episodes')} evaluation episodes per cell "
+        f"(greedy policy, seeds never used in training), curves smoothed over {budget.get('smooth_window')} "
+        "episodes; Fig. 5 at {} BSs |".format(", ".join(str(n) for n in budget.get("n_bs_values", ()))),
         f"| cells | {meta.get('cells')} ({meta.get('cells_failed', 0)} failed) |",
         "",
         "## Claims",
@@ -302,18 +380,7 @@ def render_report(claims: Sequence[Claim], meta: dict[str, Any], scenario: dict[
         "",
         "## Verdict rules",
         "",
-        "Each quantity is computed from the across-seed interquartile means (IQM; the mean for fewer than 4 seeds) of "
-        "per-seed values; its 95% interval is the percentile interval of the same quantity over 4000 bootstrap "
-        "resamples of the seeds (paired across algorithms, which share evaluation episodes seed by seed).",
-        "",
-        "- direction claims hold if the whole interval is on the claimed side of 0, do not hold if it is on the "
-        "other side (or at 0), else inconclusive;",
-        "- the 1% bound holds if the interval's upper end is below 1%, does not hold if its lower end is at or above;",
-        f"- \"stays\" holds if the interval is inside +-{FLAT_BAND:.0%} relative change, does not hold if outside;",
-        "- a paper magnitude (+16.7%, ...) holds if it lies inside the interval and the interval excludes 0, and does "
-        "not hold if it lies outside the interval;",
-        f"- fewer than {MIN_SEEDS} seeds: inconclusive; a claim of several comparisons holds if all hold and does "
-        "not hold if any does not.",
+        *VERDICT_RULES.format(flat=FLAT_BAND, min_seeds=MIN_SEEDS).splitlines(),
         "",
         "A claim that does not hold is a finding about this simulator and budget, not a bug tuned away.",
         "",
@@ -333,19 +400,30 @@ def render_report(claims: Sequence[Claim], meta: dict[str, Any], scenario: dict[
 
 def _scenario(config_dict: dict[str, Any]) -> dict[str, Any]:
     c = config_dict
+    area = f"{c['area']['width_m']:g} m x {c['area']['height_m']:g} m"
     return {
-        "area": f"{c['area']['width_m']:g} m x {c['area']['height_m']:g} m, BSs re-drawn uniformly at every reset"
-        if c["bs"]["layout"] == "random" else f"{c['area']['width_m']:g} m x {c['area']['height_m']:g} m",
+        "area": f"{area}, BSs re-drawn uniformly at every reset" if c["bs"]["layout"] == "random" else area,
         "UAVs": f"{c['uavs']['n_uavs']} controlled on {c['highway']['lanes_count']} lanes at "
         f"{c['highway']['altitude_m']:g} m, target speeds {c['uavs']['target_speeds']} m/s",
         "channel": f"3GPP TR 36.777 {c['radio']['scenario']}, {c['radio']['fc_ghz']:g} GHz, path loss "
-        f"'{c['radio']['pathloss']}', P_T {c['radio']['tx_power_dbm']:g} dBm, h_BS {c['radio']['h_bs_m']:g} m",
+        f"'{c['radio']['pathloss']}', P_T {c['radio']['tx_power_dbm']:g} dBm, "
+        f"h_BS {c['radio']['h_bs_m']:g} m",
         "association": f"n_rf {c['association']['n_rf']}, quota {c['association']['quota']}, "
         f"gamma_th {c['association']['gamma_th_db']:g} dB, HO penalty {c['association']['ho_penalty']:g}",
         "episode": f"{c['episode']['duration']} slots of 1/{c['episode']['policy_frequency']} s",
-        "learner": ", ".join(f"{k} {c['agent'][k]}" for k in ("lr", "gamma", "batch_size", "buffer_size",
-                                                                "learning_starts", "target_update", "dueling")),
-    }  # fmt: skip
+        "learner": ", ".join(
+            f"{k} {c['agent'][k]}"
+            for k in (
+                "lr",
+                "gamma",
+                "batch_size",
+                "buffer_size",
+                "learning_starts",
+                "target_update",
+                "dueling",
+            )
+        ),
+    }
 
 
 def write_report(

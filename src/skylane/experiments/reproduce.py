@@ -2,10 +2,10 @@
 
 - Fig. 3: 15 BSs, v in {10, 20} m/s, BDQN and BDDQN: training curves of (a) the transport return, (b) the
   communication return per episode, (c) BDDQN's HO rate.
-- Fig. 4: v = 10 m/s, 15 BSs: BDQN, BDDQN, DDQN and SDB, (a) transport, (b) communication return, (c) HO rate of
-  the greedy policy on evaluation episodes.
-- Fig. 5: v = 10 m/s, n_bs in {5, 10, 15, 20, 25}: BDQN, BDDQN and SDB, (a) transport and (b) communication return
-  (evaluation); (c) BDDQN's HO rate during training with 5 and 15 BSs.
+- Fig. 4: v = 10 m/s, 15 BSs: BDQN, BDDQN, DDQN and SDB, (a) transport, (b) communication return, (c) HO rate
+  of the greedy policy on evaluation episodes.
+- Fig. 5: v = 10 m/s, n_bs in {5, 10, 15, 20, 25}: BDQN, BDDQN and SDB, (a) transport and (b) communication
+  return (evaluation); (c) BDDQN's HO rate during training with 5 and 15 BSs.
 
 The cells of the three figures overlap (BDDQN at v = 10 with 15 BSs is in all of them) and run once.
 """
@@ -29,8 +29,18 @@ from skylane.experiments.runner import RunCell, train_and_evaluate
 from skylane.experiments.store import write_json
 from skylane.experiments.sweep import SweepReport, run_sweep
 
-__all__ = ["BUDGETS", "FULL", "QUICK", "Budget", "Experiment", "Panel", "Series", "experiments", "reproduce",
-           "reproduce_cells"]  # fmt: skip
+__all__ = [
+    "BUDGETS",
+    "FULL",
+    "QUICK",
+    "Budget",
+    "Experiment",
+    "Panel",
+    "Series",
+    "experiments",
+    "reproduce",
+    "reproduce_cells",
+]
 
 PAPER_N_BS = (5, 10, 15, 20, 25)
 
@@ -50,9 +60,9 @@ class Budget:
 
 # The full budget is SPEC.md section 9's. The quick one is sized from measured cell times on 2 shared cores (a
 # learned training episode costs about 0.4 s: 40 slots, one gradient step each) so that the whole
-# `reproduce --quick` (9 learned configurations and 3 SDB ones, 3 seeds each) ends within 10 minutes; it keeps 3
-# seeds (the report's minimum for a verdict) and drops 10 and 20 BSs from Fig. 5 rather than seeds or episodes.
-# Evaluation runs 32 env copies at once, so 32 evaluation episodes cost about as much as one.
+# `reproduce --quick` (9 learned configurations and 3 SDB ones, 3 seeds each) ends within 10 minutes; it keeps
+# 3 seeds (the report's minimum for a verdict) and drops 10 and 20 BSs from Fig. 5 rather than seeds or
+# episodes. Evaluation runs 32 env copies at once, so 32 evaluation episodes cost about as much as one.
 FULL = Budget("full", episodes=2000, seeds=5, eval_episodes=64, smooth_window=50)
 QUICK = Budget("quick", episodes=60, seeds=3, eval_episodes=32, smooth_window=10, n_bs_values=(5, 15, 25))
 BUDGETS = {"quick": QUICK, "full": FULL}
@@ -60,7 +70,8 @@ BUDGETS = {"quick": QUICK, "full": FULL}
 
 @dataclass(frozen=True)
 class Series:
-    """One line or bar group of a panel: an algorithm at a speed and BS count (``n_bs = 0``: the panel's axis)."""
+    """One line or bar group of a panel: an algorithm at a speed and BS count (``n_bs = 0``: the panel's
+    axis)."""
 
     label: str
     algo: str
@@ -105,37 +116,84 @@ def experiments(budget: Budget) -> list[Experiment]:
     """Figs. 3, 4 and 5 of the paper as cells to run and panels to draw."""
     fig3_series = tuple(Series(f"{NAMES[a]} v={v:g}", a, v) for a in ("bdqn", "bddqn") for v in (10.0, 20.0))
     fig3 = Experiment(
-        "fig3", "15 BSs, v in {10, 20} m/s: training curves", ("bdqn", "bddqn"), (10.0, 20.0), (15,),
+        "fig3",
+        "15 BSs, v in {10, 20} m/s: training curves",
+        ("bdqn", "bddqn"),
+        (10.0, 20.0),
+        (15,),
         (
-            Panel("fig3a", "Fig. 3(a) transport return (training)", "curve", TRANSPORT, YLABEL[TRANSPORT], fig3_series),
-            Panel("fig3b", "Fig. 3(b) communication return (training)", "curve", COMM, YLABEL[COMM], fig3_series),
-            Panel("fig3c", "Fig. 3(c) HO rate of BDDQN (training)", "curve", HO, YLABEL[HO],
-                  tuple(s for s in fig3_series if s.algo == "bddqn"), hline=0.01),
+            Panel(
+                "fig3a",
+                "Fig. 3(a) transport return (training)",
+                "curve",
+                TRANSPORT,
+                YLABEL[TRANSPORT],
+                fig3_series,
+            ),
+            Panel(
+                "fig3b", "Fig. 3(b) communication return (training)", "curve", COMM, YLABEL[COMM], fig3_series
+            ),
+            Panel(
+                "fig3c",
+                "Fig. 3(c) HO rate of BDDQN (training)",
+                "curve",
+                HO,
+                YLABEL[HO],
+                tuple(s for s in fig3_series if s.algo == "bddqn"),
+                hline=0.01,
+            ),
         ),
-    )  # fmt: skip
+    )
     fig4_series = tuple(Series(NAMES[a], a, 10.0) for a in ("bdqn", "bddqn", "ddqn", "sdb"))
     fig4 = Experiment(
-        "fig4", "15 BSs, v = 10 m/s: greedy policies on evaluation episodes", ("bdqn", "bddqn", "ddqn", "sdb"),
-        (10.0,), (15,),
+        "fig4",
+        "15 BSs, v = 10 m/s: greedy policies on evaluation episodes",
+        ("bdqn", "bddqn", "ddqn", "sdb"),
+        (10.0,),
+        (15,),
         tuple(
             Panel(f"fig4{p}", f"Fig. 4({p}) {title} (evaluation)", "bars", m, YLABEL[m], fig4_series)
-            for p, title, m in (("a", "transport return", TRANSPORT), ("b", "communication return", COMM),
-                                ("c", "HO rate", HO))
+            for p, title, m in (
+                ("a", "transport return", TRANSPORT),
+                ("b", "communication return", COMM),
+                ("c", "HO rate", HO),
+            )
         ),
-    )  # fmt: skip
+    )
     fig5_series = tuple(Series(NAMES[a], a, 10.0, 0) for a in ("bdqn", "bddqn", "sdb"))
     fig5 = Experiment(
-        "fig5", f"v = 10 m/s, n_bs in {set(budget.n_bs_values)}", ("bdqn", "bddqn", "sdb"), (10.0,),
+        "fig5",
+        f"v = 10 m/s, n_bs in {set(budget.n_bs_values)}",
+        ("bdqn", "bddqn", "sdb"),
+        (10.0,),
         budget.n_bs_values,
         (
-            Panel("fig5a", "Fig. 5(a) transport return vs BSs (evaluation)", "by_n_bs", TRANSPORT, YLABEL[TRANSPORT],
-                  fig5_series),
-            Panel("fig5b", "Fig. 5(b) communication return vs BSs (evaluation)", "by_n_bs", COMM, YLABEL[COMM],
-                  fig5_series),
-            Panel("fig5c", "Fig. 5(c) HO rate of BDDQN, 5 vs 15 BSs (training)", "curve", HO, YLABEL[HO],
-                  (Series("BDDQN 5 BSs", "bddqn", 10.0, 5), Series("BDDQN 15 BSs", "bddqn", 10.0, 15))),
+            Panel(
+                "fig5a",
+                "Fig. 5(a) transport return vs BSs (evaluation)",
+                "by_n_bs",
+                TRANSPORT,
+                YLABEL[TRANSPORT],
+                fig5_series,
+            ),
+            Panel(
+                "fig5b",
+                "Fig. 5(b) communication return vs BSs (evaluation)",
+                "by_n_bs",
+                COMM,
+                YLABEL[COMM],
+                fig5_series,
+            ),
+            Panel(
+                "fig5c",
+                "Fig. 5(c) HO rate of BDDQN, 5 vs 15 BSs (training)",
+                "curve",
+                HO,
+                YLABEL[HO],
+                (Series("BDDQN 5 BSs", "bddqn", 10.0, 5), Series("BDDQN 15 BSs", "bddqn", 10.0, 15)),
+            ),
         ),
-    )  # fmt: skip
+    )
     return [fig3, fig4, fig5]
 
 
@@ -155,8 +213,14 @@ def reproduce_cells(budget: Budget, base: SkylaneConfig | None = None) -> list[C
 
 def _git(*args: str) -> str:
     try:
-        out = subprocess.run(["git", *args], capture_output=True, text=True, timeout=10, check=True,
-                             cwd=Path(skylane.__file__).resolve().parent)  # fmt: skip
+        out = subprocess.run(
+            ["git", *args],
+            capture_output=True,
+            text=True,
+            timeout=10,
+            check=True,
+            cwd=Path(skylane.__file__).resolve().parent,
+        )
     except (OSError, subprocess.SubprocessError):
         return ""
     return out.stdout.strip()
@@ -220,5 +284,7 @@ def _compute_seconds(out_dir: Path, cells: list[Cell]) -> float:
     total = 0.0
     for cell in cells:
         if store.is_done(cell):
-            total += float(json.loads((store.cell_dir(cell) / "result.json").read_text()).get("wall_s") or 0.0)
+            total += float(
+                json.loads((store.cell_dir(cell) / "result.json").read_text()).get("wall_s") or 0.0
+            )
     return total

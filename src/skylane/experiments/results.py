@@ -3,8 +3,8 @@
 Reductions (one number or one curve per seed, the unit the bootstrap resamples):
 
 - ``eval_values``: the mean of a metric over a cell's evaluation episodes (greedy policy, unseen episodes);
-- ``late_train_values``: the mean over the last ``fraction`` of its training episodes (default: the second half,
-  the paper's "after about 1000 episodes" of 2000);
+- ``late_train_values``: the mean over the last ``fraction`` of its training episodes (default: the second
+  half, the paper's "after about 1000 episodes" of 2000);
 - ``curves``: the per-episode training metric, one row per seed, cut to the shortest run.
 """
 
@@ -24,7 +24,8 @@ LATE_FRACTION = 0.5
 
 
 class SeedValues(tuple):
-    """``(seeds, values)``: the seeds in increasing order and their values (``values`` [n_seeds] or [n_seeds, T])."""
+    """``(seeds, values)``: the seeds in increasing order and their values (``values`` [n_seeds] or [n_seeds,
+    T])."""
 
     __slots__ = ()
 
@@ -55,7 +56,8 @@ def _columns(rows: Sequence[dict[str, Any]]) -> dict[str, np.ndarray]:
 
 
 class Results:
-    """Training and evaluation rows of many cells (columns: cell, algo, target_speed, n_bs, seed, episode, ...)."""
+    """Training and evaluation rows of many cells (columns: cell, algo, target_speed, n_bs, seed, episode,
+    ...)."""
 
     def __init__(self, train_rows: Sequence[dict[str, Any]], eval_rows: Sequence[dict[str, Any]]):
         self.train = _columns(train_rows)
@@ -70,7 +72,11 @@ class Results:
     def _select(table: dict[str, np.ndarray], algo: str, target_speed: float, n_bs: int) -> np.ndarray:
         if not table:
             return np.zeros(0, dtype=bool)
-        return (table["algo"] == algo) & np.isclose(table["target_speed"], target_speed) & (table["n_bs"] == n_bs)
+        return (
+            (table["algo"] == algo)
+            & np.isclose(table["target_speed"], target_speed)
+            & (table["n_bs"] == n_bs)
+        )
 
     def _per_seed_mean(self, table, keep: np.ndarray, metric: str) -> SeedValues:
         if not keep.any() or metric not in table:
@@ -87,7 +93,8 @@ class Results:
         return self._per_seed_mean(self.eval, keep, metric)
 
     def curves(self, metric: str, algo: str, target_speed: float, n_bs: int) -> SeedValues:
-        """Per seed: ``metric`` of each training episode in episode order, [n_seeds, T] (T = the shortest run)."""
+        """Per seed: ``metric`` of each training episode in episode order, [n_seeds, T] (T = the shortest
+        run)."""
         keep = self._select(self.train, algo, target_speed, n_bs)
         if not keep.any() or metric not in self.train:
             return SeedValues(np.zeros(0, dtype=int), np.zeros((0, 0)))

@@ -1,12 +1,13 @@
 """Running one cell: train (learned agents) then evaluate the greedy policy on unseen episodes.
 
-``execute_cell`` is what a worker process or Ray task runs: it wraps any ``run_cell(cell, work_dir) -> CellRun``
-callable (the real :func:`train_and_evaluate`, or a fake in tests), so that a failing cell comes back as a
-:class:`~skylane.experiments.store.CellOutcome` with its traceback instead of killing the sweep.
+``execute_cell`` is what a worker process or Ray task runs: it wraps any ``run_cell(cell, work_dir) ->
+CellRun`` callable (the real :func:`train_and_evaluate`, or a fake in tests), so that a failing cell comes
+back as a :class:`~skylane.experiments.store.CellOutcome` with its traceback instead of killing the sweep.
 """
 
 from __future__ import annotations
 
+import contextlib
 import os
 import socket
 import time
@@ -44,10 +45,8 @@ def single_thread() -> None:
         return
     torch.set_num_threads(1)
     if torch.get_num_interop_threads() != 1:
-        try:
+        with contextlib.suppress(RuntimeError):  # fixed for good once torch ran something in this process
             torch.set_num_interop_threads(1)
-        except RuntimeError:  # already fixed once torch ran something in this process
-            pass
 
 
 def execute_cell(cell: Cell, work_dir: str, run_cell: RunCell) -> CellOutcome:
@@ -58,9 +57,18 @@ def execute_cell(cell: Cell, work_dir: str, run_cell: RunCell) -> CellOutcome:
         Path(work_dir).mkdir(parents=True, exist_ok=True)
         train_rows, eval_rows, summary = run_cell(cell, Path(work_dir))
     except Exception:
-        return CellOutcome(cell.key, False, time.perf_counter() - start, error=traceback.format_exc(), host=host)
-    return CellOutcome(cell.key, True, time.perf_counter() - start, list(train_rows), list(eval_rows),
-                       dict(summary), host=host)  # fmt: skip
+        return CellOutcome(
+            cell.key, False, time.perf_counter() - start, error=traceback.format_exc(), host=host
+        )
+    return CellOutcome(
+        cell.key,
+        True,
+        time.perf_counter() - start,
+        list(train_rows),
+        list(eval_rows),
+        dict(summary),
+        host=host,
+    )
 
 
 def train_and_evaluate(cell: Cell, work_dir: Path) -> CellRun:
@@ -73,7 +81,8 @@ def train_and_evaluate(cell: Cell, work_dir: Path) -> CellRun:
     train_rows: list[dict[str, Any]] = []
     summary: dict[str, Any] = {}
     if cell.learned:
-        # the tidy tables carry every per-episode metric, so the TensorBoard logs would only cost time and disk
+        # the tidy tables carry every per-episode metric, so the TensorBoard logs would only cost time and
+        # disk
         result = agents.train(config, cell.episodes, work_dir, resume=True, progress=False, tensorboard=False)
         train_rows = read_rows(Path(result.metrics_csv))
         policy = agents.load_policy(result.checkpoint)

@@ -1,18 +1,18 @@
 """Across-seed statistics: the interquartile mean and 95% percentile bootstrap intervals (seeded, vectorised).
 
-The unit of replication is the seed (one training run, or for a baseline one set of evaluation episodes): a cell's
-per-episode rows are first reduced to one number per seed, and only those numbers are resampled, so an interval
-says how much the result would move with other training runs, not with more evaluation episodes.
+The unit of replication is the seed (one training run, or for a baseline one set of evaluation episodes): a
+cell's per-episode rows are first reduced to one number per seed, and only those numbers are resampled, so an
+interval says how much the result would move with other training runs, not with more evaluation episodes.
 
-Statistics: ``"mean"`` or ``"iqm"``, the interquartile mean of Agarwal et al. 2021 ("Deep RL at the edge of the
-statistical precipice"; ``scipy.stats.trim_mean(x, 0.25)``): sort, drop ``floor(n / 4)`` values at each end,
-average the rest. It equals the mean for fewer than 4 seeds and ignores one diverged seed out of 4-7.
+Statistics: ``"mean"`` or ``"iqm"``, the interquartile mean of Agarwal et al. 2021 ("Deep RL at the edge of
+the statistical precipice"; ``scipy.stats.trim_mean(x, 0.25)``): sort, drop ``floor(n / 4)`` values at each
+end, average the rest. It equals the mean for fewer than 4 seeds and ignores one diverged seed out of 4-7.
 
-Bootstrap: percentile intervals (Efron & Tibshirani 1993, ch. 13) from ``n_boot`` resamples of the seeds drawn by
-``numpy.random.default_rng(seed)``; the same ``seed`` and sample size give the same resample indices, so two groups
-whose seeds line up (every algorithm with seed s is evaluated on the same episodes) are resampled in pairs.
-With few seeds the percentile interval is too narrow (it cannot be wider than the range of the seeds); the verdict
-rules of the report therefore also demand a minimum number of seeds.
+Bootstrap: percentile intervals (Efron & Tibshirani 1993, ch. 13) from ``n_boot`` resamples of the seeds drawn
+by ``numpy.random.default_rng(seed)``; the same ``seed`` and sample size give the same resample indices, so
+two groups whose seeds line up (every algorithm with seed s is evaluated on the same episodes) are resampled
+in pairs. With few seeds the percentile interval is too narrow (it cannot be wider than the range of the
+seeds); the verdict rules of the report therefore also demand a minimum number of seeds.
 """
 
 from __future__ import annotations
@@ -39,7 +39,8 @@ _CHUNK_ELEMENTS = 4_000_000  # resampled values held at once (32 MB of float64)
 
 
 def iqm(x: np.ndarray, axis: int = -1) -> np.ndarray:
-    """Interquartile mean along ``axis``: the mean after dropping ``floor(n / 4)`` sorted values at each end."""
+    """Interquartile mean along ``axis``: the mean after dropping ``floor(n / 4)`` sorted values at each
+    end."""
     x = np.sort(np.asarray(x, dtype=np.float64), axis=axis)
     n = x.shape[axis]
     cut = n // 4
@@ -61,9 +62,11 @@ def aggregate(x: np.ndarray, statistic: str = "iqm", axis: int = -1) -> np.ndarr
 def bootstrap_replicates(
     x: np.ndarray, statistic: str = "iqm", n_boot: int = N_BOOT, seed: int = 0
 ) -> np.ndarray:
-    """The statistic of ``n_boot`` resamples (with replacement) of the last axis of ``x`` [..., n] -> [n_boot, ...].
+    """The statistic of ``n_boot`` resamples (with replacement) of the last axis of ``x`` [..., n] -> [n_boot,
+    ...].
 
-    All leading positions share the resample indices (a curve's episodes are resampled seed by seed, together).
+    All leading positions share the resample indices (a curve's episodes are resampled seed by seed,
+    together).
     """
     x = np.asarray(x, dtype=np.float64)
     n = x.shape[-1]
@@ -76,7 +79,8 @@ def bootstrap_replicates(
 
 
 def percentile_interval(replicates: np.ndarray, level: float = LEVEL) -> tuple[np.ndarray, np.ndarray]:
-    """The (1 - level) / 2 and (1 + level) / 2 percentiles of ``replicates`` along axis 0 (NaN replicates dropped)."""
+    """The (1 - level) / 2 and (1 + level) / 2 percentiles of ``replicates`` along axis 0 (NaN replicates
+    dropped)."""
     q = [(1 - level) / 2 * 100, (1 + level) / 2 * 100]
     lo, hi = np.nanpercentile(replicates, q, axis=0)
     return lo, hi
@@ -92,7 +96,7 @@ class Interval:
     n: int
 
     def format(self, scale: float = 1.0, digits: int = 3, unit: str = "") -> str:
-        p, lo, hi = (v * scale for v in (self.point, self.lo, self.hi))
+        p, lo, hi = (v * scale + 0.0 for v in (self.point, self.lo, self.hi))  # + 0.0: no "-0" in a report
         if not np.isfinite(p):
             return "n/a"
         return f"{p:.{digits}g}{unit} [{lo:.{digits}g}, {hi:.{digits}g}]"
@@ -111,7 +115,8 @@ def bootstrap_ci(
 def bootstrap_band(
     x: np.ndarray, statistic: str = "iqm", level: float = LEVEL, n_boot: int = N_BOOT, seed: int = 0
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Pointwise statistic and interval of curves ``x`` [n_seeds, T] across seeds -> (point, lo, hi), each [T]."""
+    """Pointwise statistic and interval of curves ``x`` [n_seeds, T] across seeds -> (point, lo, hi), each
+    [T]."""
     x = np.asarray(x, dtype=np.float64)
     point = aggregate(x, statistic, axis=0)
     lo, hi = percentile_interval(bootstrap_replicates(x.T, statistic, n_boot, seed), level)
@@ -119,8 +124,8 @@ def bootstrap_band(
 
 
 def moving_average(x: np.ndarray, window: int, axis: int = -1) -> np.ndarray:
-    """Trailing moving average: entry t is the mean of entries max(0, t - window + 1) .. t (fewer at the start,
-    so the curve starts at the first episode's value instead of being pulled towards zero)."""
+    """Trailing moving average: entry t is the mean of entries max(0, t - window + 1) .. t (fewer at the
+    start, so the curve starts at the first episode's value instead of being pulled towards zero)."""
     if window < 1:
         raise ValueError(f"window = {window} is invalid: allowed >= 1")
     x = np.moveaxis(np.asarray(x, dtype=np.float64), axis, -1)

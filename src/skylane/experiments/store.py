@@ -11,8 +11,8 @@ Layout of ``DIR``::
     DIR/train_episodes.csv                tidy: one row per (cell, training episode), all cells
     DIR/eval_episodes.csv                 tidy: one row per (cell, evaluation episode), all cells
 
-Every file is written to a temporary name in the same folder and moved into place with ``os.replace`` (atomic on
-POSIX), and ``result.json`` comes after the CSVs, so "result.json exists" means "the cell is complete".
+Every file is written to a temporary name in the same folder and moved into place with ``os.replace`` (atomic
+on POSIX), and ``result.json`` comes after the CSVs, so "result.json exists" means "the cell is complete".
 """
 
 from __future__ import annotations
@@ -125,7 +125,9 @@ class ResultStore:
         return [c for c in cells if not self.is_done(c) and (retry_failed or not self.is_failed(c))]
 
     def write_spec(self, cell: Cell) -> None:
-        write_json(self.cell_dir(cell) / "cell.json", {"key": cell.key, "label": cell.label, **cell.identity()})
+        write_json(
+            self.cell_dir(cell) / "cell.json", {"key": cell.key, "label": cell.label, **cell.identity()}
+        )
 
     def write_outcome(self, cell: Cell, outcome: CellOutcome) -> None:
         """Record a finished cell: its tables then result.json, or failed.json with the traceback."""
@@ -139,7 +141,9 @@ class ResultStore:
             # the cell's own columns win over a row's key of the same name (an evaluation row's "seed" is the
             # evaluation seed, which the cell's key already determines)
             tidy = [{**columns, "episode": i, **_without(row, columns)} for i, row in enumerate(rows)]
-            atomic_write_text(folder / f"{kind}.csv", rows_to_csv(tidy, _columns([columns, {"episode": 0}, *tidy])))
+            atomic_write_text(
+                folder / f"{kind}.csv", rows_to_csv(tidy, _columns([columns, {"episode": 0}, *tidy]))
+            )
         write_json(folder / "result.json", {**meta, "status": "ok", "summary": outcome.summary})
         (folder / "failed.json").unlink(missing_ok=True)  # a successful retry clears the old failure
 
@@ -154,7 +158,8 @@ class ResultStore:
         return read_rows(path) if path.is_file() else []
 
     def consolidate(self, cells: Iterable[Cell], fmt: str = "csv") -> dict[str, Path]:
-        """Write the tidy tables over the finished ``cells`` (``fmt`` "csv" or "parquet"); returns their paths."""
+        """Write the tidy tables over the finished ``cells`` (``fmt`` "csv" or "parquet"); returns their
+        paths."""
         if fmt not in ("csv", "parquet"):
             raise ValueError(f"table format {fmt!r} is unknown: allowed csv, parquet")
         done = [c for c in cells if self.is_done(c)]
@@ -177,7 +182,9 @@ def _write_parquet(path: Path, rows: list[dict[str, Any]]) -> Path:
         import pyarrow as pa
         import pyarrow.parquet as pq
     except ImportError:
-        raise RuntimeError("Parquet tables need pyarrow (pip install pyarrow); use the csv format instead") from None
+        raise RuntimeError(
+            "Parquet tables need pyarrow (pip install pyarrow); use the csv format instead"
+        ) from None
     tmp = path.with_name(f".{path.name}.tmp")
     pq.write_table(pa.Table.from_pylist(rows), tmp)
     tmp.replace(path)

@@ -1,9 +1,9 @@
 """Resumable, fault-tolerant sweeps over a list of cells.
 
-- Resumable: a cell whose ``result.json`` exists is skipped, and each cell is recorded the moment it finishes, so
-  killing a sweep loses at most the cells in flight (and a learner resumes those from its last checkpoint).
-- Fault-tolerant: a failing cell is recorded with its traceback (``failed.json``) and the others go on; a later
-  sweep skips it unless ``retry_failed``.
+- Resumable: a cell whose ``result.json`` exists is skipped, and each cell is recorded the moment it finishes,
+  so killing a sweep loses at most the cells in flight (and a learner resumes those from its last checkpoint).
+- Fault-tolerant: a failing cell is recorded with its traceback (``failed.json``) and the others go on; a
+  later sweep skips it unless ``retry_failed``.
 - At the end the tidy tables (one row per cell x episode) are rebuilt over every finished cell.
 """
 
@@ -43,12 +43,23 @@ class SweepReport:
 def _progress(enabled: bool):
     if not enabled:
         return nullcontext(None)
-    from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn, TimeRemainingColumn
+    from rich.progress import (
+        BarColumn,
+        MofNCompleteColumn,
+        Progress,
+        TextColumn,
+        TimeElapsedColumn,
+        TimeRemainingColumn,
+    )
 
     return Progress(
-        TextColumn("[bold]{task.description}"), BarColumn(), MofNCompleteColumn(),
-        TextColumn("{task.fields[status]}"), TimeElapsedColumn(), TimeRemainingColumn(),
-    )  # fmt: skip
+        TextColumn("[bold]{task.description}"),
+        BarColumn(),
+        MofNCompleteColumn(),
+        TextColumn("{task.fields[status]}"),
+        TimeElapsedColumn(),
+        TimeRemainingColumn(),
+    )
 
 
 def run_sweep(
@@ -102,4 +113,3 @@ def run_sweep(
     report.tables = store.consolidate(cells, table_format)
     report.wall_s = time.perf_counter() - start
     return report
-

@@ -18,14 +18,19 @@ of each block. The rate reuses the SIR's logarithm: log2(1 + P/I) = log2(total) 
 from __future__ import annotations
 
 import math
+import struct
+from decimal import Decimal
 
 import numpy as np
 from llvmlite import ir
 from numba import njit, types
 from numba.extending import intrinsic
 
+# The per-UAV (height-only) terms the kernel reads, in the order of its ``row_coef`` table: Table B-1's d1
+# (inf where P_LoS = 1) and 1/p1, Table B-2's laws a + b log10 d3D, the shadowing variances (dB^2).
+ROW_COEFFICIENTS = ("d1", "inv_p1", "los_a", "los_b", "nlos_a", "nlos_b", "var_los", "var_nlos")
 _BLOCK = 256  # rows per block: long vector loops, scratch (5 x n_bs x 256 doubles) stays in L2
-_FAST = {"nsz", "arcp", "contract", "reassoc"}  # not nnan / ninf: d1 is +inf where P_LoS = 1
+_FAST = {"nsz", "arcp", "contract"}  # not reassoc (would undo the Cody-Waite reductions), nnan, ninf (d1 = inf)
 
 _TAN_PI_12 = 2.0 - math.sqrt(3.0)
 _SQRT3 = math.sqrt(3.0)
@@ -38,10 +43,11 @@ _SIN_SERIES = np.array([(-1.0) ** k / math.factorial(2 * k + 1) for k in range(1
 _EXP_SERIES = np.array([1.0 / math.factorial(j) for j in range(14)])
 # log(m) = 2 atanh(s) = sum_k 2 s^(2k+1) / (2k+1), s = (m-1)/(m+1); |s| <= 0.1716 leaves a tail < 1e-18 after k=10.
 _LOG_SERIES = np.array([2.0 / (2 * k + 1) for k in range(11)])
-# pi and ln 2 split in a high part with trailing zero bits and a low part, so that x - k c stays exact
-# (Cody and Waite's reduction; the ln 2 pair is fdlibm's).
-_PI_HI = math.pi
-_PI_LO = 1.2246467991473532e-16
+# pi and ln 2 split in a high part with 21 trailing zero bits (so that k c_hi is exact for |k| < 2^21) and
+# the rest, for Cody and Waite's reduction x - k c_hi - k c_lo; the ln 2 pair is fdlibm's.
+_PI_DIGITS = Decimal("3.14159265358979323846264338327950288419716939937510")
+_PI_HI = struct.unpack("<d", struct.pack("<q", struct.unpack("<q", struct.pack("<d", math.pi))[0] & ~((1 << 21) - 1)))[0]
+_PI_LO = float(_PI_DIGITS - Decimal(_PI_HI))
 _LN2_HI = 6.93147180369123816490e-01
 _LN2_LO = 1.90821492927058770002e-10
 _INV_LN2 = 1.0 / math.log(2.0)
@@ -123,7 +129,7 @@ def _atan2_first_quadrant(y: float, x: float) -> float:
 
 @njit(cache=True, inline="always", fastmath=_FAST, error_model="numpy")
 def _sin(x: float) -> float:
-    """sin(x) for moderate |x| (here below 10 pi): x = k pi + r, |r| <= pi/2, sin x = (-1)^k sin r."""
+    """sin(x) for |x| < 2^21 pi (here |x| <= N pi): x = k pi + r, |r| <= pi/2, sin x = (-1)^k sin r."""
     k = math.floor(x / _PI_HI + 0.5)
     r = (x - k * _PI_HI) - k * _PI_LO
     z = r * r
@@ -138,16 +144,9 @@ def _sin(x: float) -> float:
 def link_budget_kernel(
     bs_xy: np.ndarray,  # [E, B, 2]
     h_bs: float,
-    uav_xyz: np.ndarray,  # [R, 3], R = E * U rows (env-major)
+    uav_xyz: np.ndarray,  # [3, R], R = E * U rows (env-major): x, y, z each contiguous
     row_env: np.ndarray,  # [R] env index of each row
-    d1: np.ndarray,  # [R] Table B-1 d1 (inf where P_LoS = 1)
-    inv_p1: np.ndarray,  # [R] 1 / p1
-    los_a: np.ndarray,  # [R] Table B-2 LoS law a + b log10 d3D
-    los_b: np.ndarray,
-    nlos_a: np.ndarray,  # [R] Table B-2 NLoS law
-    nlos_b: np.ndarray,
-    var_los: np.ndarray,  # [R] shadowing sigma^2 of LoS / NLoS (dB^2)
-    var_nlos: np.ndarray,
+    row_coef: np.ndarray,  # [8, R] per-row terms, rows of ROW_COEFFICIENTS
     fspl_a: float,  # 20 log10(40 pi fc / 3)
     los_floor_fspl: bool,
     nlos_floor_los: bool,
@@ -178,26 +177,46 @@ def link_budget_kernel(
     inv_phi = 1.0 / phi_3db
     n_float = float(n_elements)
     n_rows, n_bs = d2d_out.shape
-    # Scratch of one block, [BS, row] so that the row loops below are unit-stride.
-    s_d2 = np.empty((n_bs, _BLOCK))
-    s_d3 = np.empty((n_bs, _BLOCK))
-    s_rx = np.empty((n_bs, _BLOCK))
-    s_mw = np.empty((n_bs, _BLOCK))
-    s_w = np.empty((n_bs, _BLOCK))
+    # Scratch of one block, [quantity, BS, row], so that the row loops below are unit-stride.
+    scratch = np.empty((5, n_bs, _BLOCK))
+    s_d2, s_d3, s_rx, s_mw, s_rate = scratch
+    # The BS coordinates of each row's env, gathered per block: an indirect load (bs_xy[row_env[row]]) in the
+    # main loop would keep LLVM from proving it independent of the scratch stores, and from vectorising.
+    bs_x = np.empty((n_bs, _BLOCK))
+    bs_y = np.empty((n_bs, _BLOCK))
+    # The draws too, transposed to [BS, row] (strided loads in the main loop cost 4x).
+    u_draw = np.empty((n_bs, _BLOCK if random_los else 0))
+    n_draw = np.empty((n_bs, _BLOCK if shadowing else 0))
     total_mw = np.empty(_BLOCK)
     log_total = np.empty(_BLOCK)
     for start in range(0, n_rows, _BLOCK):
         n = min(_BLOCK, n_rows - start)
         for i in range(n):
-            total_mw[i] = noise_mw
+            env = row_env[start + i]
+            for b in range(n_bs):
+                bs_x[b, i] = bs_xy[env, b, 0]
+                bs_y[b, i] = bs_xy[env, b, 1]
+        if random_los:
+            for i in range(n):
+                for b in range(n_bs):
+                    u_draw[b, i] = los_u[start + i, b]
+        if shadowing:
+            for i in range(n):
+                for b in range(n_bs):
+                    n_draw[b, i] = shadow_n[start + i, b]
+        # Unit-stride views of this block's rows: indexing by the loop counter alone (not start + i) lets LLVM
+        # bound the accesses and vectorise the loop below.
+        block = slice(start, start + n)
+        ux, uy, uz = uav_xyz[0, block], uav_xyz[1, block], uav_xyz[2, block]
+        d1, inv_p1 = row_coef[0, block], row_coef[1, block]
+        los_a, los_b, nlos_a, nlos_b = row_coef[2, block], row_coef[3, block], row_coef[4, block], row_coef[5, block]
+        var_los, var_nlos = row_coef[6, block], row_coef[7, block]
         for b in range(n_bs):
             # Geometry, antenna (Eqs. 1-5), LoS weight (Table B-1), path loss (Eq. 7 / excess), Eq. 8.
             for i in range(n):
-                row = start + i
-                env = row_env[row]
-                dx = uav_xyz[row, 0] - bs_xy[env, b, 0]
-                dy = uav_xyz[row, 1] - bs_xy[env, b, 1]
-                dh = uav_xyz[row, 2] - h_bs
+                dx = ux[i] - bs_x[b, i]
+                dy = uy[i] - bs_y[b, i]
+                dh = uz[i] - h_bs
                 d2 = math.sqrt(dx * dx + dy * dy)
                 r = math.sqrt(d2 * d2 + dh * dh)
                 d3 = max(r, d3d_min)
@@ -217,43 +236,46 @@ def link_budget_kernel(
                 # psi = 0 or a grating lobe: the limit |AF|^2 = N.
                 af2 = n_float if abs(s1) < 1e-12 else s_n * s_n / (n_float * s1 * s1)
                 af2 = max(af2, af_floor)
-                ratio = d1[row] / d2
-                p_los = ratio + _exp(-d2 * inv_p1[row]) * (1.0 - ratio)
-                w = 1.0 if d2 <= d1[row] else p_los
+                ratio = d1[i] / d2
+                p_los = ratio + _exp(-d2 * inv_p1[i]) * (1.0 - ratio)
+                w = 1.0 if d2 <= d1[i] else p_los
                 if random_los:
-                    w = 1.0 if los_u[row, b] < w else 0.0
+                    w = 1.0 if u_draw[b, i] < w else 0.0
                 log_d3 = _log(d3) * _INV_LN10
                 fspl = fspl_a + 20.0 * log_d3
                 if excess:
                     loss = fspl + eta_los_db * w + eta_nlos_db * (1.0 - w)
                 else:
-                    los = los_a[row] + los_b[row] * log_d3
+                    los = los_a[i] + los_b[i] * log_d3
                     if los_floor_fspl:
                         los = max(los, fspl)
-                    nlos = nlos_a[row] + nlos_b[row] * log_d3
+                    nlos = nlos_a[i] + nlos_b[i] * log_d3
                     if nlos_floor_los:
                         nlos = max(nlos, los)
                     loss = w * los + (1.0 - w) * nlos
                 if shadowing:
-                    loss += math.sqrt(w * var_los[row] + (1.0 - w) * var_nlos[row]) * shadow_n[row, b]
+                    loss += math.sqrt(w * var_los[i] + (1.0 - w) * var_nlos[i]) * n_draw[b, i]
                 rx = tx_power_dbm + element + 10.0 * _INV_LN10 * _log(af2) - loss
-                p_mw = _exp(rx * _DB_TO_LN)
                 s_d2[b, i] = d2
                 s_d3[b, i] = d3
                 s_rx[b, i] = rx
-                s_mw[b, i] = p_mw
-                total_mw[i] += p_mw
+                s_mw[b, i] = _exp(rx * _DB_TO_LN)
+        for i in range(n):
+            total_mw[i] = noise_mw
+        for b in range(n_bs):
+            for i in range(n):
+                total_mw[i] += s_mw[b, i]
         for i in range(n):
             log_total[i] = _log(total_mw[i])
         for b in range(n_bs):
-            # SIR (Eq. 9; interference = total - own, as in sir_db) and rate (Eq. 10), written over s_mw / s_w.
+            # SIR (Eq. 9; interference = total - own, as in sir_db) and rate (Eq. 10), the SIR over s_mw.
             for i in range(n):
                 p_mw = s_mw[b, i]
                 interference = total_mw[i] - p_mw
                 capped = interference <= 0.0 or p_mw >= sir_cap * interference
                 log_i = _log(interference if not capped else 1.0)
                 s_mw[b, i] = sir_cap_db if capped else s_rx[b, i] - 10.0 * _INV_LN10 * log_i
-                s_w[b, i] = rate_at_cap if capped else bandwidth_hz * _INV_LN2 * (log_total[i] - log_i)
+                s_rate[b, i] = rate_at_cap if capped else bandwidth_hz * _INV_LN2 * (log_total[i] - log_i)
         for i in range(n):
             row = start + i
             for b in range(n_bs):
@@ -261,4 +283,4 @@ def link_budget_kernel(
                 d3d_out[row, b] = s_d3[b, i]
                 rx_out[row, b] = s_rx[b, i]
                 sir_out[row, b] = s_mw[b, i]
-                rate_out[row, b] = s_w[b, i]
+                rate_out[row, b] = s_rate[b, i]

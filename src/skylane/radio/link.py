@@ -206,6 +206,12 @@ def link_budget_reference(
     return LinkBudget(geo.d2d_m, geo.d3d_m, rx, sir, rate_bps(sir, params.bandwidth_hz))
 
 
+def _kernel_array(a: np.ndarray) -> np.ndarray:
+    """C-contiguous, writeable float64 (a copy only where needed): one numba signature for every call, since
+    numba compiles read-only inputs (e.g. broadcast views) separately."""
+    return np.require(a, dtype=np.float64, requirements=("C", "W"))
+
+
 def link_budget(
     params: RadioParams,
     bs_xy: ArrayLike,
@@ -235,9 +241,9 @@ def link_budget(
     los_u, shadow_n = _required_draws(params, shape, los_u, shadow_n)
     n_env = math.prod(lead)
     rows = (n_env * n_uav, n_bs)  # the kernel works on (env, UAV) rows
-    bs = np.ascontiguousarray(np.broadcast_to(bs, (*lead, n_bs, 2)).reshape(n_env, n_bs, 2))
-    uav = np.ascontiguousarray(np.broadcast_to(uav, (*lead, n_uav, 3)).reshape(rows[0], 3))
-    h = np.ascontiguousarray(uav[:, 2])
+    bs = _kernel_array(np.broadcast_to(bs, (*lead, n_bs, 2)).reshape(n_env, n_bs, 2))
+    uav = _kernel_array(np.broadcast_to(uav, (*lead, n_uav, 3)).reshape(rows[0], 3).T)  # [3, rows]
+    h = uav[2]
     # Height-only terms of Tables B-1 / B-2 / shadowing, once per UAV (they are the same for every BS).
     d1, p1 = los_breakpoints(params.scenario, h)
     coef = pathloss_coefficients(params.scenario, h, params.fc_ghz)
@@ -250,19 +256,15 @@ def link_budget(
         float(params.h_bs_m),
         uav,
         np.repeat(np.arange(n_env), n_uav),
-        d1,
-        1.0 / p1,
-        *(np.ascontiguousarray(c) for c in coef),
-        sigmas.los_db**2,
-        sigmas.nlos_db**2,
+        np.stack([d1, 1.0 / p1, *coef, sigmas.los_db**2, sigmas.nlos_db**2]),  # fast.ROW_COEFFICIENTS
         float(fspl_intercept_db(params.fc_ghz)),
         LOS_FLOORED_BY_FSPL[params.scenario],
         NLOS_FLOORED_BY_LOS[params.scenario],
         params.pathloss == "excess",
         float(params.eta_los_db),
         float(params.eta_nlos_db),
-        unused if los_u is None else np.ascontiguousarray(los_u.reshape(rows)),
-        unused if shadow_n is None else np.ascontiguousarray(shadow_n.reshape(rows)),
+        unused if los_u is None else _kernel_array(los_u.reshape(rows)),
+        unused if shadow_n is None else _kernel_array(shadow_n.reshape(rows)),
         float(params.tx_power_dbm),
         int(params.n_elements),
         math.sin(params.tilt_rad),

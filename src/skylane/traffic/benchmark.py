@@ -15,7 +15,13 @@ from .state import TrafficState
 
 
 def _scenario(
-    params: TrafficParams, n_envs: int, n_controlled: int, n_background: int, slots: int, seed: int, actions: str
+    params: TrafficParams,
+    n_envs: int,
+    n_controlled: int,
+    n_background: int,
+    slots: int,
+    seed: int,
+    actions: str,
 ) -> tuple[TrafficState, list[dict[str, np.ndarray]], np.ndarray]:
     """Spawned state (SPEC defaults: x in [300, 500] m, 10 m/s) and the per-slot meta-actions of every env."""
     n_vehicles = n_controlled + n_background
@@ -28,7 +34,9 @@ def _scenario(
         spawned.append(arrays)
     meta = np.full((slots, n_envs, n_vehicles), -1, dtype=np.int64)
     if actions == "random":
-        meta[:, :, :n_controlled] = np.random.default_rng(seeds[-1]).integers(0, 5, (slots, n_envs, n_controlled))
+        meta[:, :, :n_controlled] = np.random.default_rng(seeds[-1]).integers(
+            0, 5, (slots, n_envs, n_controlled)
+        )
     elif actions == "idle":
         meta[:, :, :n_controlled] = 1
     else:
@@ -36,19 +44,22 @@ def _scenario(
     return state, spawned, meta
 
 
-def _time_skylane(state: TrafficState, params: TrafficParams, meta: np.ndarray) -> float:
-    start = time.perf_counter()
+def _time_skylane(state: TrafficState, params: TrafficParams, meta: np.ndarray) -> tuple[float, float]:
+    """(wall-clock, process CPU) seconds of the slots."""
+    wall, cpu = time.perf_counter(), time.process_time()
     for slot in range(meta.shape[0]):
         apply_meta_actions(state, params, meta[slot])
         step_slot(state, params)
-    return time.perf_counter() - start
+    return time.perf_counter() - wall, time.process_time() - cpu
 
 
-def _time_highway_env(params: TrafficParams, spawned: list[dict[str, np.ndarray]], meta: np.ndarray) -> float:
-    """highway-env's ``Road.act`` / ``Road.step`` on the same initial vehicles and meta-actions."""
+def _time_highway_env(
+    params: TrafficParams, spawned: list[dict[str, np.ndarray]], meta: np.ndarray
+) -> tuple[float, float]:
+    """(wall-clock, process CPU) seconds of highway-env's ``Road.act`` / ``Road.step`` on the same scenario."""
     from .hwenv import ACTION_NAMES
 
-    elapsed = 0.0
+    wall = cpu = 0.0
     dt = params.dt
     for e, arrays in enumerate(spawned):
         vehicles = [
@@ -63,17 +74,22 @@ def _time_highway_env(params: TrafficParams, spawned: list[dict[str, np.ndarray]
             for k in range(arrays["x"].size)
         ]
         road, controlled = build_road(
-            params.lanes_count, vehicles, params.lane_width, params.speed_limit, target_speeds=params.target_speeds
+            params.lanes_count,
+            vehicles,
+            params.lane_width,
+            params.speed_limit,
+            target_speeds=params.target_speeds,
         )
-        start = time.perf_counter()
+        start_wall, start_cpu = time.perf_counter(), time.process_time()
         for slot in range(meta.shape[0]):
             for vehicle, action in zip(controlled, meta[slot, e], strict=False):
                 vehicle.act(ACTION_NAMES[int(action)])
             for _ in range(params.substeps_per_slot):
                 road.act()
                 road.step(dt)
-        elapsed += time.perf_counter() - start
-    return elapsed
+        wall += time.perf_counter() - start_wall
+        cpu += time.process_time() - start_cpu
+    return wall, cpu
 
 
 def measure_traffic(
@@ -88,37 +104,41 @@ def measure_traffic(
 ) -> dict[str, float]:
     """Vehicle-substeps per second of :func:`step_slot` (with :func:`apply_meta_actions`), single-threaded.
 
-    The scenario is SPEC section 2's start (``spawn_env`` defaults) with ``n_controlled`` UAVs taking uniformly
-    random meta-actions (``actions="random"``) or IDLE, and ``n_background`` IDM/MOBIL UAVs. Compilation is
-    excluded (one warm-up slot). Also reports the slot rate of a single environment copy (per-call overhead)
-    and, when highway-env is importable, its rate on ``highway_env_envs`` copies of the same scenario (same
-    initial vehicles and actions) and the ratio.
+    The scenario is SPEC section 2's start (``spawn_env`` defaults) with ``n_controlled`` UAVs taking
+    uniformly random meta-actions (``actions="random"``) or IDLE, and ``n_background`` IDM/MOBIL UAVs.
+    Compilation is excluded (one warm-up slot). Rates are given per wall-clock second and per second of
+    this process's CPU time (the fair figure on a shared machine). Also reports the slot rate of a single
+    environment copy (per-call overhead) and, when highway-env is importable, its rate on
+    ``highway_env_envs`` copies of the same scenario (same initial vehicles and actions) and the ratio.
     """
     params = TrafficParams()
     n_vehicles = n_controlled + n_background
     substeps = params.substeps_per_slot
     state, spawned, meta = _scenario(params, n_envs, n_controlled, n_background, slots, seed, actions)
-    warm = state.copy()
-    _time_skylane(warm, params, meta[:1])
-    elapsed = _time_skylane(state, params, meta)
+    _time_skylane(state.copy(), params, meta[:1])  # compile / load the kernels
+    wall, cpu = _time_skylane(state, params, meta)
+    work = n_envs * n_vehicles * substeps * slots
     result: dict[str, float] = {
         "n_envs": n_envs,
         "n_vehicles": n_vehicles,
         "slots": slots,
-        "traffic_seconds": elapsed,
-        "traffic_vehicle_substeps_per_s": n_envs * n_vehicles * substeps * slots / elapsed,
+        "traffic_seconds": wall,
+        "traffic_vehicle_substeps_per_s": work / wall,
+        "traffic_vehicle_substeps_per_cpu_s": work / cpu,
         "crashed_fraction": float(state.crashed.mean()),
     }
 
     single, _, single_meta = _scenario(params, 1, n_controlled, n_background, single_env_slots, seed, actions)
-    single_elapsed = _time_skylane(single, params, single_meta)
-    result["single_env_slots_per_s"] = single_env_slots / single_elapsed
-    result["single_env_us_per_slot"] = 1e6 * single_elapsed / single_env_slots
+    single_wall, single_cpu = _time_skylane(single, params, single_meta)
+    result["single_env_slots_per_s"] = single_env_slots / single_wall
+    result["single_env_slots_per_cpu_s"] = single_env_slots / single_cpu
 
     if highway_env_envs > 0 and highway_env_available():
         hw_envs = min(highway_env_envs, n_envs)
-        hw_elapsed = _time_highway_env(params, spawned[:hw_envs], meta[:, :hw_envs])
-        hw_rate = hw_envs * n_vehicles * substeps * slots / hw_elapsed
-        result["highway_env_vehicle_substeps_per_s"] = hw_rate
-        result["ratio"] = result["traffic_vehicle_substeps_per_s"] / hw_rate
+        hw_wall, hw_cpu = _time_highway_env(params, spawned[:hw_envs], meta[:, :hw_envs])
+        hw_work = hw_envs * n_vehicles * substeps * slots
+        result["highway_env_vehicle_substeps_per_s"] = hw_work / hw_wall
+        result["highway_env_vehicle_substeps_per_cpu_s"] = hw_work / hw_cpu
+        result["ratio"] = result["traffic_vehicle_substeps_per_s"] / result["highway_env_vehicle_substeps_per_s"]
+        result["ratio_cpu"] = result["traffic_vehicle_substeps_per_cpu_s"] / (hw_work / hw_cpu)
     return result

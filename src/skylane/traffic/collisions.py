@@ -1,15 +1,18 @@
-"""Rotated-rectangle collisions with highway-env's swept separating-axis test (``utils.are_polygons_intersecting``)."""
+"""Rotated-rectangle collisions with highway-env's swept separating-axis test.
+
+Follows ``highway_env.utils.are_polygons_intersecting`` and ``RoadObject.handle_collisions`` /
+``_is_colliding``.
+"""
 
 from __future__ import annotations
 
 import numpy as np
-from numba import njit
 
+from .jit import kernel
 from .layout import (
     B_ACTIVE,
     B_CRASHED,
     B_HAS_IMPACT,
-    F_HEADING,
     F_IMPACT_X,
     F_IMPACT_Y,
     F_SPEED,
@@ -19,9 +22,11 @@ from .layout import (
 from .params import P_DT, P_LENGTH, P_WIDTH
 
 
-@njit(cache=True, inline="always")
-def vehicle_polygon(x: float, y: float, c: float, s: float, length: float, width: float, out: np.ndarray) -> None:
-    """Corners of the body rectangle with heading direction (c, s), closed (5 x 2), as ``RoadObject.polygon``."""
+@kernel
+def vehicle_polygon(
+    x: float, y: float, c: float, s: float, length: float, width: float, out: np.ndarray
+) -> None:
+    """Body rectangle with heading direction (c, s), closed: 5 x 2 corners (``RoadObject.polygon``)."""
     half_l = length / 2
     half_w = width / 2
     for k in range(4):
@@ -33,7 +38,7 @@ def vehicle_polygon(x: float, y: float, c: float, s: float, length: float, width
     out[4, 1] = out[0, 1]
 
 
-@njit(cache=True, inline="always")
+@kernel
 def _project(polygon: np.ndarray, nx: float, ny: float) -> tuple[float, float]:
     lo = polygon[0, 0] * nx + polygon[0, 1] * ny
     hi = lo
@@ -46,16 +51,16 @@ def _project(polygon: np.ndarray, nx: float, ny: float) -> tuple[float, float]:
     return lo, hi
 
 
-@njit(cache=True, inline="always")
+@kernel
 def _interval_distance(min_a: float, max_a: float, min_b: float, max_b: float) -> float:
     return min_b - max_a if min_a < min_b else min_a - max_b
 
 
-@njit(cache=True, inline="always")
+@kernel
 def are_polygons_intersecting(
     a: np.ndarray, b: np.ndarray, dax: float, day: float, dbx: float, dby: float
 ) -> tuple[bool, bool, float, float]:
-    """Separating-axis test of two convex polygons, static and swept (highway-env ``are_polygons_intersecting``).
+    """Separating-axis test of two convex polygons, static and swept (``utils.are_polygons_intersecting``).
 
     Returns (intersecting now, intersecting after the relative displacement a - b, translation vector
     that separates them along the axis of least overlap). The projections of ``a`` are widened by the
@@ -108,7 +113,7 @@ def are_polygons_intersecting(
     return intersecting, will_intersect, 0.0, 0.0
 
 
-@njit(cache=True, inline="always")
+@kernel
 def handle_collisions(
     fe: np.ndarray,
     be: np.ndarray,

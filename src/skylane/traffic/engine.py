@@ -5,7 +5,8 @@ Order of operations per substep and environment copy (highway-env 1.12 ``Abstrac
    highway-env's sequential loop): controlled UAVs run the speed and lane-keeping controllers towards their
    meta-action targets (``ControlledVehicle.act``); background and autopilot UAVs run MOBIL then IDM
    (``IDMVehicle.act``);
-2. every active vehicle advances its MOBIL timer and its bicycle model (``IDMVehicle.step``, ``Vehicle.step``);
+2. every active vehicle advances its MOBIL timer and its bicycle model (``IDMVehicle.step``,
+   ``Vehicle.step``);
 3. every pair of active vehicles is checked for collisions (``Road.step``).
 Meta-actions are applied beforehand by :func:`skylane.traffic.apply_meta_actions`, which is equivalent to
 highway-env applying them at the first substep of the slot because ``Road.act`` recomputes the low-level
@@ -15,11 +16,11 @@ command of a controlled vehicle from its targets right after.
 from __future__ import annotations
 
 import numpy as np
-from numba import njit
 
 from .collisions import handle_collisions
 from .controllers import speed_control, steering_control
 from .idm import cached_free_road_acceleration, idm_acceleration, neighbour_vehicles
+from .jit import kernel
 from .kinematics import bicycle_step
 from .layout import (
     B_ACTIVE,
@@ -29,8 +30,8 @@ from .layout import (
     F_ACCELERATION,
     F_DELTA,
     F_HEADING,
+    F_SIN_BETA,
     F_SPEED,
-    F_STEERING,
     F_TARGET_SPEED,
     F_TIMER,
     F_Y,
@@ -38,19 +39,19 @@ from .layout import (
     I_TARGET_LANE,
 )
 from .mobil import change_lane_policy
-from .params import P_ACC_MAX, P_DT, P_ENABLE_LANE_CHANGE, P_MAX_STEERING_ANGLE
+from .params import P_ACC_MAX, P_DT, P_ENABLE_LANE_CHANGE
 
 
-@njit(cache=True, inline="always")
+@kernel
 def controlled_act(fe: np.ndarray, ie: np.ndarray, v: int, p: np.ndarray) -> None:
     """Low-level command of a controlled UAV towards its target lane and speed (``ControlledVehicle.act``)."""
-    steering = steering_control(fe[F_Y, v], fe[F_HEADING, v], fe[F_SPEED, v], ie[I_TARGET_LANE, v], p)
-    max_steering = p[P_MAX_STEERING_ANGLE]
-    fe[F_STEERING, v] = min(max(steering, -max_steering), max_steering)
+    fe[F_SIN_BETA, v] = steering_control(
+        fe[F_Y, v], fe[F_HEADING, v], fe[F_SPEED, v], ie[I_TARGET_LANE, v], p
+    )
     fe[F_ACCELERATION, v] = speed_control(fe[F_TARGET_SPEED, v], fe[F_SPEED, v], p)
 
 
-@njit(cache=True, inline="always")
+@kernel
 def idm_act(
     fe: np.ndarray,
     ie: np.ndarray,
@@ -72,9 +73,7 @@ def idm_act(
     if p[P_ENABLE_LANE_CHANGE] != 0.0:
         change_lane_policy(fe, ie, be, cos_h, sin_h, free_cache, v, p, lanes_count)
     target = ie[I_TARGET_LANE, v]
-    steering = steering_control(fe[F_Y, v], fe[F_HEADING, v], fe[F_SPEED, v], target, p)
-    max_steering = p[P_MAX_STEERING_ANGLE]
-    fe[F_STEERING, v] = min(max(steering, -max_steering), max_steering)
+    fe[F_SIN_BETA, v] = steering_control(fe[F_Y, v], fe[F_HEADING, v], fe[F_SPEED, v], target, p)
     free = cached_free_road_acceleration(fe, free_cache, v, fe[F_DELTA, v], p)
     lane = ie[I_LANE, v]
     front, _ = neighbour_vehicles(fe, be, v, lane, p)
@@ -88,7 +87,7 @@ def idm_act(
     fe[F_ACCELERATION, v] = min(max(acceleration, -acc_max), acc_max)
 
 
-@njit(cache=True)
+@kernel
 def run_substeps(
     f: np.ndarray,
     ii: np.ndarray,
@@ -97,20 +96,21 @@ def run_substeps(
     lanes_count: int,
     n_substeps: int,
     crashed_now: np.ndarray,
+    scratch: np.ndarray,
 ) -> None:
     """Advance every environment copy by ``n_substeps`` physics steps; flag vehicles that crashed meanwhile.
 
     ``f`` / ``ii`` / ``b``: the packed state, [n_envs, rows, n_vehicles]; ``crashed_now``: bool [n_envs,
-    n_vehicles] output.
+    n_vehicles] output; ``scratch``: float64 [3 n_vehicles + 20] work space (the kernels do not allocate).
     """
     n_envs = f.shape[0]
     n_vehicles = f.shape[2]
     dt = p[P_DT]
-    cos_h = np.empty(n_vehicles)
-    sin_h = np.empty(n_vehicles)
-    free_cache = np.empty(n_vehicles)
-    poly_a = np.empty((5, 2))
-    poly_b = np.empty((5, 2))
+    cos_h = scratch[:n_vehicles]
+    sin_h = scratch[n_vehicles : 2 * n_vehicles]
+    free_cache = scratch[2 * n_vehicles : 3 * n_vehicles]
+    poly_a = scratch[3 * n_vehicles : 3 * n_vehicles + 10].reshape((5, 2))
+    poly_b = scratch[3 * n_vehicles + 10 : 3 * n_vehicles + 20].reshape((5, 2))
     for e in range(n_envs):
         fe = f[e]
         ie = ii[e]
@@ -139,20 +139,23 @@ def run_substeps(
             crashed_now[e, v] = be[B_CRASHED, v] and not crashed_now[e, v]
 
 
+def _scratch(n_vehicles: int) -> np.ndarray:
+    return np.empty(3 * n_vehicles + 20)
+
+
 def step_slot(state, params) -> np.ndarray:
     """Advance every copy by one slot (``simulation_frequency // policy_frequency`` substeps).
 
     Returns bool [n_envs, n_vehicles]: the vehicles that became crashed during this slot.
     """
-    crashed_now = np.empty((state.f.shape[0], state.f.shape[2]), dtype=np.bool_)
-    run_substeps(
-        state.f, state.i, state.b, params._packed, params.lanes_count, params.substeps_per_slot, crashed_now
-    )
-    return crashed_now
+    return step_substeps(state, params, params.substeps_per_slot)
 
 
 def step_substeps(state, params, n_substeps: int) -> np.ndarray:
-    """Advance every copy by ``n_substeps`` physics steps (traces, tests); returns the newly crashed vehicles."""
-    crashed_now = np.empty((state.f.shape[0], state.f.shape[2]), dtype=np.bool_)
-    run_substeps(state.f, state.i, state.b, params._packed, params.lanes_count, int(n_substeps), crashed_now)
+    """Advance every copy by ``n_substeps`` physics steps (traces, tests); returns newly crashed vehicles."""
+    f = state.f
+    crashed_now = np.empty((f.shape[0], f.shape[2]), dtype=np.bool_)
+    run_substeps(
+        f, state.i, state.b, params._packed, params.lanes_count, n_substeps, crashed_now, _scratch(f.shape[2])
+    )
     return crashed_now

@@ -31,7 +31,7 @@ def build_road(
     lane_changes: bool = True,
     target_speeds: Sequence[float] = (20.0, 25.0, 30.0),
 ):
-    """A highway-env ``Road`` holding the scenario's vehicles (returns the road and its controlled vehicles)."""
+    """A highway-env ``Road`` with the scenario's vehicles; returns the road and its controlled vehicles."""
     from highway_env.road.lane import LineType, StraightLane
     from highway_env.road.road import Road, RoadNetwork
     from highway_env.vehicle.behavior import IDMVehicle

@@ -1,4 +1,4 @@
-"""Intelligent Driver Model and lane neighbours (highway-env 1.12 ``IDMVehicle``, ``Road.neighbour_vehicles``).
+"""IDM and lane neighbours (highway-env 1.12 ``IDMVehicle``, ``Road.neighbour_vehicles``).
 
 Vehicles are addressed by their index in one environment copy (``fe`` float64 [N_FLOAT, V], ``be`` bool
 [N_BOOL, V]); index -1 means "no vehicle" (highway-env's ``None``). Only active vehicles are neighbours.
@@ -7,8 +7,8 @@ Vehicles are addressed by their index in one environment copy (``fe`` float64 [N
 from __future__ import annotations
 
 import numpy as np
-from numba import njit
 
+from .jit import kernel
 from .kinematics import lane_center_y, not_zero
 from .layout import B_ACTIVE, F_DELTA, F_SPEED, F_TARGET_SPEED, F_X, F_Y
 from .params import (
@@ -23,7 +23,7 @@ from .params import (
 )
 
 
-@njit(cache=True, inline="always")
+@kernel
 def neighbour_vehicles(fe: np.ndarray, be: np.ndarray, me: int, lane: int, p: np.ndarray) -> tuple[int, int]:
     """Preceding and following vehicle of ``me`` on ``lane`` (``Road.neighbour_vehicles``).
 
@@ -56,8 +56,10 @@ def neighbour_vehicles(fe: np.ndarray, be: np.ndarray, me: int, lane: int, p: np
     return front, rear
 
 
-@njit(cache=True, inline="always")
-def desired_gap(fe: np.ndarray, cos_h: np.ndarray, sin_h: np.ndarray, ego: int, front: int, p: np.ndarray) -> float:
+@kernel
+def desired_gap(
+    fe: np.ndarray, cos_h: np.ndarray, sin_h: np.ndarray, ego: int, front: int, p: np.ndarray
+) -> float:
     """IDM desired gap d* = d0 + v T + v dv / (2 sqrt(a b)) (``IDMVehicle.desired_gap``, projected dv).
 
     dv is the closing speed projected on the ego's heading, with velocities speed * (cos psi, sin psi).
@@ -73,7 +75,7 @@ def desired_gap(fe: np.ndarray, cos_h: np.ndarray, sin_h: np.ndarray, ego: int, 
     return d0 + ego_speed * tau + ego_speed * dv / (2 * np.sqrt(ab))
 
 
-@njit(cache=True, inline="always")
+@kernel
 def free_road_acceleration(fe: np.ndarray, ego: int, delta: float, p: np.ndarray) -> float:
     """IDM free-road term a_c (1 - (max(v, 0) / v0)^delta), v0 = target speed clipped to [0, speed limit]."""
     comfort = p[P_COMFORT_ACC_MAX]
@@ -81,7 +83,7 @@ def free_road_acceleration(fe: np.ndarray, ego: int, delta: float, p: np.ndarray
     return comfort * (1 - (max(fe[F_SPEED, ego], 0.0) / abs(not_zero(ego_target_speed))) ** delta)
 
 
-@njit(cache=True, inline="always")
+@kernel
 def idm_acceleration(
     fe: np.ndarray, cos_h: np.ndarray, sin_h: np.ndarray, ego: int, front: int, free: float, p: np.ndarray
 ) -> float:
@@ -101,7 +103,7 @@ def idm_acceleration(
     return acceleration
 
 
-@njit(cache=True, inline="always")
+@kernel
 def cached_free_road_acceleration(
     fe: np.ndarray, free_cache: np.ndarray, ego: int, delta: float, p: np.ndarray
 ) -> float:

@@ -9,8 +9,8 @@ with it to rounding. Kernels work on one environment copy: ``fe`` float64 [N_FLO
 from __future__ import annotations
 
 import numpy as np
-from numba import njit
 
+from .jit import kernel
 from .layout import (
     B_CRASHED,
     B_HAS_IMPACT,
@@ -18,8 +18,8 @@ from .layout import (
     F_HEADING,
     F_IMPACT_X,
     F_IMPACT_Y,
+    F_SIN_BETA,
     F_SPEED,
-    F_STEERING,
     F_X,
     F_Y,
     I_LANE,
@@ -37,7 +37,7 @@ from .params import (
 TWO_PI = 2 * np.pi
 
 
-@njit(cache=True, inline="always")
+@kernel
 def wrap_to_pi(x: float) -> float:
     """Wrap an angle to [-pi, pi) as highway-env's ``((x + pi) % (2 pi)) - pi``.
 
@@ -49,7 +49,7 @@ def wrap_to_pi(x: float) -> float:
     return (shifted % TWO_PI) - np.pi
 
 
-@njit(cache=True, inline="always")
+@kernel
 def not_zero(x: float) -> float:
     """Keep a divisor away from zero by 1e-2, keeping its sign (highway-env ``utils.not_zero``)."""
     eps = 1e-2
@@ -60,44 +60,57 @@ def not_zero(x: float) -> float:
     return -eps
 
 
-@njit(cache=True, inline="always")
+@kernel
 def lane_center_y(lane: int, p: np.ndarray) -> float:
     """Lateral position of a lane's centre line (``StraightLane.start[1]``)."""
     return p[P_LANE0_Y] + lane * p[P_LANE_WIDTH]
 
 
-@njit(cache=True, inline="always")
-def closest_lane(x: float, y: float, heading: float, p: np.ndarray, lanes_count: int) -> int:
-    """Index of the lane closest to a pose (``RoadNetwork.get_closest_lane_index`` with heading weight 1).
-
-    The distance is ``AbstractLane.distance_with_heading``: |lateral| plus the longitudinal overshoot beyond
-    the lane ends plus |heading - lane heading|; ties go to the lower index like ``numpy.argmin``. The terms
-    other than |lateral| are the same for all lanes, so the minimum is one of the two lanes around y: only
-    those are evaluated.
-    """
-    lower = int(np.floor((y - p[P_LANE0_Y]) / p[P_LANE_WIDTH]))
-    lower = min(max(lower, 0), lanes_count - 1)
-    upper = min(lower + 1, lanes_count - 1)
-    common = max(x - p[P_ROAD_LENGTH], 0.0)
-    tail = max(0.0 - x, 0.0)
-    angle = 1.0 * abs(wrap_to_pi(heading - 0.0))
-    best = lower
-    best_d = abs(y - lane_center_y(lower, p)) + common + tail + angle
-    if upper != lower:
-        d = abs(y - lane_center_y(upper, p)) + common + tail + angle
+@kernel
+def _best_lane_with(
+    y: float, low: int, high: int, overshoot: float, undershoot: float, angle: float, p: np.ndarray
+) -> int:
+    """First lane of [low, high] with the smallest ``distance_with_heading`` (numpy.argmin tie-break)."""
+    best = low
+    best_d = np.inf
+    for k in range(low, high + 1):
+        d = abs(y - lane_center_y(k, p)) + overshoot + undershoot + angle
         if d < best_d:
-            best = upper
+            best_d = d
+            best = k
     return best
 
 
-@njit(cache=True, inline="always")
+@kernel
+def closest_lane(x: float, y: float, heading: float, hint: int, p: np.ndarray, lanes_count: int) -> int:
+    """Index of the lane closest to a pose (``RoadNetwork.get_closest_lane_index`` with heading weight 1).
+
+    The distance is ``AbstractLane.distance_with_heading``: |lateral| plus the longitudinal overshoot beyond
+    the lane ends plus |heading - lane heading|; ties go to the lower index like ``numpy.argmin``. Vehicles
+    move less than a lane per substep, so only ``hint`` (the previous lane) and its neighbours are scored;
+    when the best of those is at the edge of that window (or ``hint`` < 0) every lane is scored.
+    """
+    # the terms other than |lateral|, summed in highway-env's order after it (same for every lane)
+    overshoot = max(x - p[P_ROAD_LENGTH], 0.0)
+    undershoot = max(0.0 - x, 0.0)
+    angle = 1.0 * abs(wrap_to_pi(heading - 0.0))
+    if hint >= 0:
+        low = max(hint - 1, 0)
+        high = min(hint + 1, lanes_count - 1)
+        best = _best_lane_with(y, low, high, overshoot, undershoot, angle, p)
+        if not ((best == low and low > 0) or (best == high and high < lanes_count - 1)):
+            return best
+    return _best_lane_with(y, 0, lanes_count - 1, overshoot, undershoot, angle, p)
+
+
+@kernel
 def is_reachable_from(x: float, y: float, lane: int, p: np.ndarray) -> bool:
     """Whether a lane is close enough to be targeted (``AbstractLane.is_reachable_from``)."""
     lateral = y - lane_center_y(lane, p)
     return abs(lateral) <= 2 * p[P_LANE_WIDTH] and 0 <= x < p[P_ROAD_LENGTH] + p[P_LENGTH]
 
 
-@njit(cache=True, inline="always")
+@kernel
 def bicycle_step(
     fe: np.ndarray,
     ie: np.ndarray,
@@ -111,15 +124,17 @@ def bicycle_step(
     """Propagate one vehicle by dt with the kinematic bicycle model (SPEC 5; ``Vehicle.step``).
 
     beta = atan(tan(delta) / 2); position += v [cos(psi + beta), sin(psi + beta)] dt;
-    psi += v sin(beta) / (L / 2) dt; v += a dt. A crashed vehicle brakes to a stop with straight wheels
-    (``clip_actions``), a pending impact displacement is added after the position update and marks the
-    vehicle crashed, and the current lane is re-evaluated from the new pose (``on_state_update``).
+    psi += v sin(beta) / (L / 2) dt; v += a dt. cos(psi + beta) and sin(psi + beta) are expanded with the
+    cached heading direction and sin(beta) from the controller (see
+    :func:`skylane.traffic.controllers.steering_control`). A crashed vehicle brakes to a stop with straight
+    wheels (``clip_actions``), a pending impact displacement is added after the position update and marks
+    the vehicle crashed, and the current lane is re-evaluated from the new pose (``on_state_update``).
     ``cos_h`` / ``sin_h`` hold the direction of the current heading on entry and of the new one on exit.
     """
     dt = p[P_DT]
     speed = fe[F_SPEED, v]
     if be[B_CRASHED, v]:
-        fe[F_STEERING, v] = 0.0
+        fe[F_SIN_BETA, v] = 0.0
         fe[F_ACCELERATION, v] = -1.0 * speed
     acceleration = fe[F_ACCELERATION, v]
     if speed > p[P_MAX_SPEED]:
@@ -128,18 +143,16 @@ def bicycle_step(
         acceleration = max(acceleration, 1.0 * (p[P_MIN_SPEED] - speed))
     fe[F_ACCELERATION, v] = acceleration
 
-    delta_f = fe[F_STEERING, v]
+    sin_beta = fe[F_SIN_BETA, v]
     heading = fe[F_HEADING, v]
-    if delta_f == 0.0:
-        # straight wheels: beta = atan(tan(0) / 2) = 0 exactly, so psi + beta = psi
+    if sin_beta == 0.0:
+        # straight wheels: psi + beta = psi
         fe[F_X, v] += speed * cos_h[v] * dt
         fe[F_Y, v] += speed * sin_h[v] * dt
-        sin_beta = 0.0
     else:
-        beta = np.arctan(1 / 2 * np.tan(delta_f))
-        fe[F_X, v] += speed * np.cos(heading + beta) * dt
-        fe[F_Y, v] += speed * np.sin(heading + beta) * dt
-        sin_beta = np.sin(beta)
+        cos_beta = np.sqrt(1.0 - sin_beta * sin_beta)
+        fe[F_X, v] += speed * (cos_h[v] * cos_beta - sin_h[v] * sin_beta) * dt
+        fe[F_Y, v] += speed * (sin_h[v] * cos_beta + cos_h[v] * sin_beta) * dt
     if be[B_HAS_IMPACT, v]:
         fe[F_X, v] += fe[F_IMPACT_X, v]
         fe[F_Y, v] += fe[F_IMPACT_Y, v]
@@ -151,4 +164,4 @@ def bicycle_step(
         cos_h[v] = np.cos(new_heading)
         sin_h[v] = np.sin(new_heading)
     fe[F_SPEED, v] = speed + acceleration * dt
-    ie[I_LANE, v] = closest_lane(fe[F_X, v], fe[F_Y, v], new_heading, p, lanes_count)
+    ie[I_LANE, v] = closest_lane(fe[F_X, v], fe[F_Y, v], new_heading, ie[I_LANE, v], p, lanes_count)

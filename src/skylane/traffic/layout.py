@@ -12,10 +12,10 @@ F_HEADING = 2
 F_SPEED = 3
 F_TARGET_SPEED = 4
 F_TIMER = 5
-F_STEERING = (
-    6  # last low-level command, kept as highway-env's ``Vehicle.action`` (crashed IDM vehicles reuse it)
-)
-F_ACCELERATION = 7
+# sine of the slip angle beta = atan(tan(steering) / 2) commanded by the lane-keeping controller; it is the
+# quantity the bicycle model uses, and keeps the kernels free of the tan / atan round trip
+F_SIN_BETA = 6
+F_ACCELERATION = 7  # last acceleration command, kept as highway-env's ``Vehicle.action``
 F_IMPACT_X = 8  # pending impact displacement from the swept collision check, applied at the next step
 F_IMPACT_Y = 9
 F_DELTA = 10  # IDM velocity exponent of this vehicle when it decides (highway-env randomises it per vehicle)
@@ -42,7 +42,7 @@ FLOAT_FIELDS = (
     "speed",
     "target_speed",
     "timer",
-    "steering",
+    "sin_beta",
     "acceleration",
     "impact_x",
     "impact_y",

@@ -3,8 +3,8 @@
 from __future__ import annotations
 
 import numpy as np
-from numba import njit
 
+from .jit import kernel
 from .kinematics import is_reachable_from
 from .layout import (
     B_ACTIVE,
@@ -34,7 +34,7 @@ ACTION_NAMES = {
 }
 
 
-@njit(cache=True)
+@kernel
 def speed_to_index(speed: float, target_speeds: np.ndarray) -> int:
     """Index of the set-point nearest to ``speed`` on the evenly spaced grid (``MDPVehicle.speed_to_index``).
 
@@ -45,7 +45,7 @@ def speed_to_index(speed: float, target_speeds: np.ndarray) -> int:
     return int(min(max(np.rint(x * (n - 1)), 0.0), n - 1.0))
 
 
-@njit(cache=True)
+@kernel
 def _apply_meta_actions(
     f: np.ndarray,
     ii: np.ndarray,
@@ -72,13 +72,13 @@ def _apply_meta_actions(
             a = actions[e, v]
             if a == NO_ACTION or not be[B_ACTIVE, v] or not be[B_CONTROLLED, v] or be[B_AUTOPILOT, v]:
                 continue
-            if a == FASTER or a == SLOWER:
+            if a in (FASTER, SLOWER):
                 step = 1 if a == FASTER else -1
                 index = speed_to_index(fe[F_SPEED, v], target_speeds) + step
                 index = min(max(index, 0), n_speeds - 1)
                 ie[I_SPEED_INDEX, v] = index
                 fe[F_TARGET_SPEED, v] = target_speeds[index]
-            elif a == LANE_LEFT or a == LANE_RIGHT:
+            elif a in (LANE_LEFT, LANE_RIGHT):
                 # relative to the lane already targeted, clipped at the outer lanes (ControlledVehicle.act)
                 step = -1 if a == LANE_LEFT else 1
                 lane = min(max(ie[I_TARGET_LANE, v] + step, 0), lanes_count - 1)

@@ -1,4 +1,4 @@
-"""MOBIL lane-change decisions with highway-env's timer semantics (``IDMVehicle.change_lane_policy``, ``mobil``).
+"""MOBIL lane changes with highway-env's timer semantics (``IDMVehicle.change_lane_policy``, ``mobil``).
 
 Kernels work on one environment copy (``fe``, ``ie``, ``be``: rows of :mod:`skylane.traffic.layout` over its
 vehicles); ``cos_h`` / ``sin_h`` are the vehicles' heading directions and ``free_cache`` the memo of
@@ -8,15 +8,15 @@ vehicles); ``cos_h`` / ``sin_h`` are the vehicles' heading directions and ``free
 from __future__ import annotations
 
 import numpy as np
-from numba import njit
 
 from .idm import cached_free_road_acceleration, desired_gap, idm_acceleration, neighbour_vehicles
+from .jit import kernel
 from .kinematics import is_reachable_from
 from .layout import B_ACTIVE, F_DELTA, F_SPEED, F_TIMER, F_X, F_Y, I_LANE, I_TARGET_LANE
 from .params import P_LANE_CHANGE_DELAY, P_MAX_BRAKING_IMPOSED, P_MIN_ACC_GAIN, P_POLITENESS
 
 
-@njit(cache=True, inline="always")
+@kernel
 def mobil(
     fe: np.ndarray,
     ie: np.ndarray,
@@ -47,14 +47,18 @@ def mobil(
     self_a = idm_acceleration(fe, cos_h, sin_h, me, old_preceding, free_me, p)
     free_old_following = cached_free_road_acceleration(fe, free_cache, old_following, delta, p)
     old_following_a = idm_acceleration(fe, cos_h, sin_h, old_following, me, free_old_following, p)
-    old_following_pred_a = idm_acceleration(fe, cos_h, sin_h, old_following, old_preceding, free_old_following, p)
-    jerk = self_pred_a - self_a + p[P_POLITENESS] * (
-        new_following_pred_a - new_following_a + old_following_pred_a - old_following_a
+    old_following_pred_a = idm_acceleration(
+        fe, cos_h, sin_h, old_following, old_preceding, free_old_following, p
+    )
+    jerk = (
+        self_pred_a
+        - self_a
+        + p[P_POLITENESS] * (new_following_pred_a - new_following_a + old_following_pred_a - old_following_a)
     )
     return not (jerk < p[P_MIN_ACC_GAIN])
 
 
-@njit(cache=True, inline="always")
+@kernel
 def change_lane_policy(
     fe: np.ndarray,
     ie: np.ndarray,

@@ -33,7 +33,8 @@ P_MAX_SPEED = 20
 P_MIN_SPEED = 21
 P_ENABLE_LANE_CHANGE = 22
 P_LANE_VEHICLE_LENGTH = 23
-N_PARAMS = 24
+P_SIN_BETA_MAX = 24
+N_PARAMS = 25
 
 
 def _check_range(name: str, value: float, low: float, high: float, *, low_open: bool = False) -> None:
@@ -58,23 +59,23 @@ class TrafficParams:
     lane_width: float = 4.0
     """Lane width [m] (highway-env's ``StraightLane.DEFAULT_WIDTH``)."""
     lane0_y: float = 492.0
-    """Lateral position of lane 0's centre [m]; lane k's centre is at ``lane0_y + k * lane_width`` (SPEC 2)."""
+    """Lateral position of lane 0's centre [m]; lane k's centre is ``lane0_y + k * lane_width`` (SPEC 2)."""
     altitude_m: float = 100.0
     """Altitude of every lane [m] when ``lane_altitudes_m`` is None."""
     lane_altitudes_m: tuple[float, ...] | None = None
-    """One altitude per lane [m] (a stacked 3-D highway); the altitude follows the lateral position linearly."""
+    """One altitude per lane [m] (stacked 3-D highway); the altitude follows the lateral position linearly."""
     vehicle_length: float = 5.0
     """UAV body length [m] (highway-env's ``Vehicle.LENGTH``; also the bicycle model's wheelbase)."""
     vehicle_width: float = 2.0
     """UAV body width [m] (highway-env's ``Vehicle.WIDTH``)."""
     target_speeds: tuple[float, ...] = (5.0, 10.0, 15.0, 20.0)
-    """Evenly spaced set-points of the FASTER / SLOWER meta-actions [m/s] (``DiscreteMetaAction.target_speeds``)."""
+    """Evenly spaced set-points of FASTER / SLOWER [m/s] (``DiscreteMetaAction.target_speeds``)."""
     simulation_frequency: int = 15
     """Physics rate [Hz]; dt = 1 / simulation_frequency."""
     policy_frequency: int = 1
     """Decision rate [Hz]; a slot runs simulation_frequency // policy_frequency substeps."""
     speed_limit: float = 30.0
-    """Lane speed limit [m/s]; IDM clips target speeds to [0, speed_limit] (highway-env's straight road: 30)."""
+    """Lane speed limit [m/s]; IDM clips target speeds to [0, speed_limit] (highway-env's highway: 30)."""
     road_length: float = 10_000.0
     """Lane length [m] from x = 0 (``RoadNetwork.straight_road_network`` default); bounds reachability."""
     enable_lane_change: bool = True
@@ -175,9 +176,10 @@ class TrafficParams:
             or np.any(np.diff(speeds) <= 0)
         ):
             raise ValueError(
-                f"TrafficParams.target_speeds = {self.target_speeds!r} must hold >= 2 finite, strictly increasing speeds"
+                f"TrafficParams.target_speeds = {self.target_speeds!r} must hold >= 2 finite, strictly "
+                "increasing speeds"
             )
-        # highway-env's MDPVehicle.speed_to_index maps a speed to the nearest set-point by linear interpolation,
+        # highway-env's MDPVehicle.speed_to_index maps a speed to the nearest set-point by interpolation,
         # which is only the nearest entry when the set-points are evenly spaced.
         steps = np.diff(speeds)
         if not np.allclose(steps, steps[0], rtol=1e-9, atol=0.0):
@@ -225,6 +227,9 @@ class TrafficParams:
         packed[P_ENABLE_LANE_CHANGE] = 1.0 if self.enable_lane_change else 0.0
         # highway-env's AbstractLane.VEHICLE_LENGTH (on_lane / reachability margins) is the vehicle length.
         packed[P_LANE_VEHICLE_LENGTH] = self.vehicle_length
+        # slip angle of the saturated steering, beta = atan(tan(MAX_STEERING_ANGLE) / 2)
+        beta_max = math.atan(0.5 * math.tan(self.MAX_STEERING_ANGLE))
+        packed[P_SIN_BETA_MAX] = math.sin(beta_max)
         packed.setflags(write=False)
         speeds.setflags(write=False)
         object.__setattr__(self, "_packed", packed)

@@ -1,8 +1,8 @@
 """Rollouts of highway-env scenarios on skylane's engine, for parity checks against highway-env itself.
 
 The scenario is highway-env's straight road (``RoadNetwork.straight_road_network``: lanes from x = 0 to
-10 000 m, lane k's centre at y = k * lane_width, heading 0) with ``IDMVehicle`` / ``MDPVehicle`` instances built
-from the given mappings. Everything runs on the same numba kernels as :func:`skylane.traffic.step_slot`.
+10 000 m, lane k's centre at y = k * lane_width, heading 0) with ``IDMVehicle`` / ``MDPVehicle`` instances
+built from the given mappings. Everything runs on the same numba kernels as :func:`skylane.traffic.step_slot`.
 """
 
 from __future__ import annotations
@@ -36,8 +36,8 @@ def reference_trace(
 
     ``vehicles``: mappings with keys ``lane``, ``x``, ``speed``, ``target_speed``, ``timer`` and optionally
     ``controlled`` (an ``MDPVehicle`` driven by ``meta_actions``; otherwise an ``IDMVehicle`` with DELTA = 4).
-    As in highway-env's constructors a ``target_speed`` or ``timer`` of 0 means "default": the vehicle's speed,
-    and ``(x + y) pi mod 1``. ``meta_actions``: int [n_slots, n_controlled], row s applied at substep
+    As in highway-env's constructors a ``target_speed`` or ``timer`` of 0 means "default": the vehicle's
+    speed, and ``(x + y) pi mod 1``. ``meta_actions``: int [n_slots, n_controlled], row s applied at substep
     s * (simulation_frequency // policy_frequency) to the controlled vehicles in order (highway-env's
     ``_simulate``); -1 = none. ``target_speeds`` defaults to ``MDPVehicle.DEFAULT_TARGET_SPEEDS``.
 
@@ -99,7 +99,8 @@ def reference_trace(
         meta_actions = np.asarray(meta_actions, dtype=np.int64)
         if meta_actions.ndim != 2 or meta_actions.shape[1] != controlled.size:
             raise ValueError(
-                f"meta_actions has shape {meta_actions.shape}; expected (n_slots, {controlled.size} controlled)"
+                f"meta_actions has shape {meta_actions.shape}; expected (n_slots, {controlled.size}) "
+                "(one column per controlled vehicle)"
             )
     states = np.empty((steps + 1, n, 4))
     lanes = np.empty((steps + 1, n), np.int64)

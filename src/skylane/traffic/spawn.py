@@ -1,4 +1,4 @@
-"""Initial placement of UAVs on the aerial highway (highway-env's ``Vehicle.create_random`` / ``HighwayEnv``)."""
+"""Initial placement of UAVs on the aerial highway (highway-env's ``create_random``)."""
 
 from __future__ import annotations
 
@@ -31,10 +31,10 @@ def spawn_env(
 
     Follows ``HighwayEnv._create_vehicles``: each controlled UAV is followed (ahead, in x) by its share of the
     background UAVs (``near_split``); every vehicle takes a uniformly random lane and sits ahead of the
-    previous one by ``spacing * (12 + v) * exp(-5/40 * lanes_count) * U(0.9, 1.1)`` (``create_random``; spacing
-    = ``ego_spacing`` for controlled UAVs, ``1 / vehicles_density`` for background ones). skylane anchors the
-    first vehicle at ``x_range[0]`` (highway-env at 3 offsets from x = 0) and, if the column is longer than
-    ``x_range``, compresses it linearly into the range.
+    previous one by ``spacing * (12 + v) * exp(-5/40 * lanes_count) * U(0.9, 1.1)`` (``create_random``;
+    spacing = ``ego_spacing`` for controlled UAVs, ``1 / vehicles_density`` for background ones). skylane
+    anchors the first vehicle at ``x_range[0]`` (highway-env at 3 offsets from x = 0) and, if the column is
+    longer than ``x_range``, compresses it linearly into the range.
 
     Controlled UAVs start at ``speed`` with the nearest set-point as target (``MDPVehicle``); background UAVs
     start at ``U(background_speed_range)`` (default ``[0.7, 0.8] * speed_limit``, highway-env's random speed),
@@ -44,7 +44,8 @@ def spawn_env(
     """
     if n_controlled < 0 or n_background < 0 or n_controlled + n_background < 1:
         raise ValueError(
-            f"need n_controlled >= 0, n_background >= 0, at least one vehicle; got {n_controlled}, {n_background}"
+            f"need n_controlled >= 0, n_background >= 0 and at least one vehicle; got {n_controlled}, "
+            f"{n_background}"
         )
     x_lo, x_hi = float(x_range[0]), float(x_range[1])
     if not (math.isfinite(x_lo) and math.isfinite(x_hi) and x_lo <= x_hi):
@@ -93,9 +94,9 @@ def spawn_env(
         in_lane = np.sort(xs[lanes == lane])
         if in_lane.size > 1 and np.min(np.diff(in_lane)) < params.vehicle_length:
             raise ValueError(
-                f"cannot place {n_controlled} controlled + {n_background} background UAVs in x_range = {x_range} "
-                f"on {params.lanes_count} lanes without overlapping {params.vehicle_length} m bodies; widen x_range or "
-                "use fewer vehicles"
+                f"cannot place {n_controlled} controlled + {n_background} background UAVs in "
+                f"x_range = {x_range} on {params.lanes_count} lanes without overlapping "
+                f"{params.vehicle_length} m bodies; widen x_range or use fewer vehicles"
             )
 
     order = np.array([k for k, c in enumerate(sequence) if c] + [k for k, c in enumerate(sequence) if not c])

@@ -20,8 +20,8 @@ from .layout import (
     F_HEADING,
     F_IMPACT_X,
     F_IMPACT_Y,
+    F_SIN_BETA,
     F_SPEED,
-    F_STEERING,
     F_TARGET_SPEED,
     F_TIMER,
     F_X,
@@ -66,7 +66,7 @@ class TrafficState:
     speed = _row("f", F_SPEED, "Speed [m/s].")
     target_speed = _row("f", F_TARGET_SPEED, "Speed set-point [m/s] (controller or IDM desired speed).")
     timer = _row("f", F_TIMER, "MOBIL decision timer [s] (IDMVehicle.timer).")
-    steering = _row("f", F_STEERING, "Last steering command [rad].")
+    sin_beta = _row("f", F_SIN_BETA, "Sine of the slip angle beta = atan(tan(steering) / 2) last commanded.")
     acceleration = _row("f", F_ACCELERATION, "Last acceleration command [m/s^2].")
     impact_x = _row("f", F_IMPACT_X, "Pending impact displacement, x [m].")
     impact_y = _row("f", F_IMPACT_Y, "Pending impact displacement, y [m].")
@@ -88,12 +88,18 @@ class TrafficState:
 
     def __init__(self, f: np.ndarray, i: np.ndarray, b: np.ndarray) -> None:
         if f.ndim != 3 or f.shape[1] != N_FLOAT or f.dtype != np.float64:
-            raise ValueError(f"f must be float64 of shape (n_envs, {N_FLOAT}, n_vehicles), got {f.dtype} {f.shape}")
+            raise ValueError(
+                f"f must be float64 of shape (n_envs, {N_FLOAT}, n_vehicles), got {f.dtype} {f.shape}"
+            )
         n_envs, n_vehicles = f.shape[0], f.shape[2]
         if i.shape != (n_envs, N_INT, n_vehicles) or i.dtype != np.int64:
-            raise ValueError(f"i must be int64 of shape ({n_envs}, {N_INT}, {n_vehicles}), got {i.dtype} {i.shape}")
+            raise ValueError(
+                f"i must be int64 of shape ({n_envs}, {N_INT}, {n_vehicles}), got {i.dtype} {i.shape}"
+            )
         if b.shape != (n_envs, N_BOOL, n_vehicles) or b.dtype != np.bool_:
-            raise ValueError(f"b must be bool of shape ({n_envs}, {N_BOOL}, {n_vehicles}), got {b.dtype} {b.shape}")
+            raise ValueError(
+                f"b must be bool of shape ({n_envs}, {N_BOOL}, {n_vehicles}), got {b.dtype} {b.shape}"
+            )
         self.f = np.ascontiguousarray(f)
         self.i = np.ascontiguousarray(i)
         self.b = np.ascontiguousarray(b)
@@ -107,6 +113,12 @@ class TrafficState:
         f[:, F_DELTA] = 4.0
         i = np.zeros((n_envs, N_INT, n_vehicles), np.int64)
         return cls(f, i, np.zeros((n_envs, N_BOOL, n_vehicles), bool))
+
+    @property
+    def steering(self) -> np.ndarray:
+        """Last steering angle delta [rad], [n_envs, n_vehicles]: delta = atan(2 tan(beta))."""
+        sin_beta = self.sin_beta
+        return np.arctan(2 * sin_beta / np.sqrt(1.0 - sin_beta * sin_beta))
 
     @property
     def shape(self) -> tuple[int, int]:
@@ -127,13 +139,13 @@ class TrafficState:
     def write_env(self, e: int, arrays: Mapping[str, np.ndarray], params: TrafficParams) -> None:
         """(Re)initialise environment copy ``e`` from 1-D arrays over its first n vehicles (n <= n_vehicles).
 
-        Required keys: ``x``, ``y``, ``speed``. Optional (default): ``heading`` (0), ``target_speed`` (speed,
-        snapped to the set-point grid for controlled UAVs as ``MDPVehicle`` does), ``target_lane`` (the current
-        lane), ``timer`` (highway-env's ``(x + y) pi mod LANE_CHANGE_DELAY``), ``delta`` (params.DELTA),
-        ``controlled`` / ``autopilot`` / ``crashed`` (False), ``active`` (True); ``lane`` is derived from the pose
-        (highway-env's closest lane) and, if given, must agree with it. Remaining slots become inactive; low-level
-        commands and pending impacts are cleared. Raises ValueError on an out-of-range lane, a negative or
-        non-finite speed, or overlapping active vehicles.
+        Required keys: ``x``, ``y``, ``speed``. Optional, with defaults: ``heading`` (0); ``target_speed``
+        (the speed, snapped to the set-point grid for controlled UAVs as ``MDPVehicle`` does);
+        ``target_lane`` (the current lane); ``timer`` (highway-env's ``(x + y) pi mod LANE_CHANGE_DELAY``);
+        ``delta`` (params.DELTA); ``controlled`` / ``autopilot`` / ``crashed`` (False); ``active`` (True).
+        ``lane`` is derived from the pose (highway-env's closest lane) and, if given, must agree with it.
+        Remaining slots become inactive; low-level commands and pending impacts are cleared. Raises
+        ValueError on an out-of-range lane, a negative or non-finite speed, or overlapping active vehicles.
         """
         n_envs, n_vehicles = self.shape
         if not 0 <= e < n_envs:
@@ -169,7 +181,7 @@ class TrafficState:
             raise ValueError(f"vehicle {bad}: speed = {speed[bad]!r} must be finite and >= 0 m/s")
         p = params._packed
         lane = np.array(
-            [closest_lane(x[k], y[k], heading[k], p, params.lanes_count) for k in range(n)], np.int64
+            [closest_lane(x[k], y[k], heading[k], -1, p, params.lanes_count) for k in range(n)], np.int64
         )
         if "lane" in arrays:
             given = get("lane", 0, np.int64)
@@ -206,7 +218,7 @@ class TrafficState:
         self.f[e, F_TARGET_SPEED, :n] = target_speed
         self.f[e, F_TIMER, :n] = timer
         self.f[e, F_DELTA, :n] = get("delta", params.DELTA, np.float64)
-        self.f[e, F_STEERING, :n] = get("steering", 0.0, np.float64)
+        self.f[e, F_SIN_BETA, :n] = get("sin_beta", 0.0, np.float64)
         self.f[e, F_ACCELERATION, :n] = get("acceleration", 0.0, np.float64)
         self.f[e, F_IMPACT_X, :n] = get("impact_x", 0.0, np.float64)
         self.f[e, F_IMPACT_Y, :n] = get("impact_y", 0.0, np.float64)
@@ -244,7 +256,8 @@ class TrafficState:
                 vehicle_polygon(x[k], y[k], np.cos(heading[k]), np.sin(heading[k]), length, width, poly_b)
                 if are_polygons_intersecting(poly_a, poly_b, 0.0, 0.0, 0.0, 0.0)[0]:
                     raise ValueError(
-                        f"vehicles {j} and {k} overlap at start: ({x[j]:.3f}, {y[j]:.3f}) and ({x[k]:.3f}, {y[k]:.3f}) "
+                        f"vehicles {j} and {k} overlap at start: ({x[j]:.3f}, {y[j]:.3f}) and "
+                        f"({x[k]:.3f}, {y[k]:.3f}) "
                         f"with {length} m x {width} m bodies"
                     )
 
@@ -269,7 +282,7 @@ def altitude_m(state: TrafficState, params: TrafficParams) -> np.ndarray:
 def velocities(state: TrafficState) -> tuple[np.ndarray, np.ndarray]:
     """(vx, vy) [m/s] of every vehicle: speed (cos psi, sin psi).
 
-    As highway-env's ``Vehicle.velocity`` (used by its observations and IDM), which ignores the slip angle beta
-    (its own TODO); the true ground velocity differs by the small angle beta during lane changes.
+    As highway-env's ``Vehicle.velocity`` (used by its observations and IDM), which ignores the slip angle
+    beta (its own TODO); the true ground velocity differs by the small angle beta during lane changes.
     """
     return state.speed * np.cos(state.heading), state.speed * np.sin(state.heading)

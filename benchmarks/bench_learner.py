@@ -1,0 +1,49 @@
+"""Benchmark of skylane's learners: gradient steps per second (batch 32, the paper's network, one thread) for
+BDDQN, BDQN and DDQN, and optionally the wall time of a default training run.
+
+Run ``python benchmarks/bench_learner.py`` (``--quick`` for a smoke run; ``--train N`` also trains BDDQN for N
+episodes of the default scenario on one thread and prints the wall time; the issue's target is 2 000 episodes
+in under 5 minutes). ``skylane bench`` reports the BDDQN figure as ``learner_updates_per_s``.
+"""
+
+from __future__ import annotations
+
+import os
+import sys
+import tempfile
+
+os.environ.setdefault("NUMBA_NUM_THREADS", "1")  # before numba is imported: single-threaded figures
+os.environ.setdefault("OMP_NUM_THREADS", "1")
+
+from skylane.agents.benchmark import measure_learner
+
+
+def run(quick: bool = False) -> dict[str, float]:
+    """Updates per second of each learner."""
+    updates = 100 if quick else 3000
+    return {
+        f"learner_updates_per_s[{algo}]": measure_learner(algo, updates=updates)["learner_updates_per_s"]
+        for algo in ("bddqn", "bdqn", "ddqn")
+    }
+
+
+def train_wall_time(episodes: int) -> dict[str, float]:
+    """Wall time of ``skylane.agents.train`` on the default scenario (BDDQN, one env copy)."""
+    from skylane.agents import train
+    from skylane.config import SkylaneConfig
+
+    with tempfile.TemporaryDirectory() as out:
+        result = train(SkylaneConfig(), episodes, out, progress=False, tensorboard=True)
+    return {
+        f"train_wall_s[{episodes} episodes]": result.wall_s,
+        "train_env_steps_per_s": result.steps_per_s,
+        "train_updates": float(result.updates),
+    }
+
+
+if __name__ == "__main__":
+    results = run(quick="--quick" in sys.argv)
+    if "--train" in sys.argv:
+        results.update(train_wall_time(int(sys.argv[sys.argv.index("--train") + 1])))
+    for key, value in results.items():
+        print(f"{key:>34s}: {value:,.1f}")

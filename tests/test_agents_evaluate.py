@@ -1,0 +1,147 @@
+"""Evaluation (one path for learned agents and baselines), its seed scheme, and the train / evaluate commands."""
+
+from __future__ import annotations
+
+import importlib
+import json
+
+import numpy as np
+import pytest
+import typer
+from typer.testing import CliRunner
+
+from skylane.agents import CheckpointError, evaluate, evaluation_seed, load_policy, train
+from skylane.agents.commands import evaluate_command, train_command
+from skylane.baselines import make_policy
+from skylane.config import SkylaneConfig, save_config, with_overrides
+
+# the package's `evaluate` is the function; the module (and its EVAL_BATCH) is this
+evaluate_module = importlib.import_module("skylane.agents.evaluate")
+SUMMARY = (
+    "transport_return",
+    "comm_return",
+    "ho_rate",
+    "collision_rate",
+    "outage",
+    "mean_rate_mbps",
+    "mean_speed",
+)
+
+
+def scenario(**overrides) -> SkylaneConfig:
+    base = {"episode.duration": 4, "bs.n_bs": 8, "agent.learning_starts": 10, "agent.buffer_size": 200}
+    base |= {"agent.hidden": [16, 16], "agent.value_hidden": 8, "agent.advantage_hidden": 8}
+    return with_overrides(SkylaneConfig(), base | overrides)
+
+
+@pytest.fixture(scope="module")
+def checkpoint(tmp_path_factory):
+    out = tmp_path_factory.mktemp("run")
+    return train(scenario(), 3, out, progress=False, tensorboard=False).checkpoint
+
+
+def test_evaluation_seeds_are_disjoint_from_training_seeds():
+    seeds = {evaluation_seed(s, c) for s in range(20) for c in range(5)}
+    assert len(seeds) == 100  # distinct per (seed, chunk)
+    assert min(seeds) >= 2**63 > 2**62  # training resets with config.seed < 2**63
+    assert evaluation_seed(3, 1) == evaluation_seed(3, 1)
+
+
+def test_episodes_do_not_depend_on_how_many_are_asked(monkeypatch):
+    monkeypatch.setattr(evaluate_module, "EVAL_BATCH", 2)  # 3 episodes = chunks [0, 1] and [2]
+    config = scenario()
+    three = evaluate(config, make_policy("greedy-wr", config), 3, seed=4).rows
+    two = evaluate(config, make_policy("greedy-wr", config), 2, seed=4).rows
+    assert [r["episode"] for r in three] == [0, 1, 2]
+    assert three[:2] == two
+    other = evaluate(config, make_policy("greedy-wr", config), 2, seed=5).rows
+    assert other != two
+
+
+def test_summary_is_the_mean_of_the_rows():
+    config = scenario()
+    result = evaluate(config, make_policy("sdb", config), 3, seed=0)
+    assert result.summary["episodes"] == 3 and len(result.rows) == 3
+    for key in SUMMARY:
+        assert result.summary[key] == pytest.approx(np.mean([row[key] for row in result.rows]))
+    row = result.rows[0]
+    assert row["total_return"] == pytest.approx(row["transport_return"] + row["comm_return"])
+
+
+def test_greedy_policy_acts_within_the_mask_and_is_deterministic(checkpoint):
+    from skylane.env.core import AerialHighwayCore
+
+    policy = load_policy(checkpoint)
+    core = AerialHighwayCore(policy.config, 3)
+    obs, mask = core.reset(evaluation_seed(0, 0))
+    actions, autopilot = policy.act(core, obs, mask)
+    assert autopilot is None and actions.shape == (3, core.n_uavs, 2) and actions.dtype == np.int64
+    tele_ok = np.take_along_axis(mask[..., 5:], actions[..., 1:], axis=2)[..., 0]
+    assert tele_ok[mask[..., 5:].any(axis=2)].all()
+    again, _ = policy.act(core, obs, mask)
+    assert np.array_equal(actions, again)
+    a = evaluate(policy.config, policy, 2, seed=1).rows
+    assert a == evaluate(policy.config, load_policy(checkpoint), 2, seed=1).rows
+
+
+def test_a_checkpoint_on_another_scenario_is_a_clear_error(checkpoint):
+    policy = load_policy(checkpoint)
+    with pytest.raises(ValueError, match="n_rf"):
+        evaluate(scenario(**{"association.n_rf": 3}), policy, 1, seed=0)
+
+
+def test_load_policy_refuses_what_is_not_a_checkpoint(tmp_path):
+    bad = tmp_path / "bad.pt"
+    bad.write_bytes(b"not a checkpoint")
+    with pytest.raises(CheckpointError):
+        load_policy(bad)
+
+
+def cli() -> typer.Typer:
+    app = typer.Typer()
+    app.command("train")(train_command)
+    app.command("evaluate")(evaluate_command)
+    return app
+
+
+def test_train_and_evaluate_commands(tmp_path):
+    runner = CliRunner()
+    config_file = save_config(scenario(), tmp_path / "small.toml")
+    out = tmp_path / "run"
+    args = [
+        "train",
+        "--algo",
+        "bdqn",
+        "--episodes",
+        "2",
+        "--seed",
+        "3",
+        "--target-speed",
+        "15",
+        "--n-bs",
+        "6",
+    ]
+    result = runner.invoke(cli(), [*args, "--out", str(out), "--config", str(config_file), "--device", "cpu"])
+    assert result.exit_code == 0, result.output
+    saved = (out / "config.toml").read_text()
+    assert 'algo = "bdqn"' in saved and "n_bs = 6" in saved and "target_speed = 15.0" in saved
+    assert "seed = 3" in saved and "duration = 4" in saved  # the file's values where no option was given
+
+    result = runner.invoke(
+        cli(), ["evaluate", "--checkpoint", str(out / "checkpoint.pt"), "--episodes", "2", "--json"]
+    )
+    assert result.exit_code == 0, result.output
+    summary = json.loads(result.output)
+    assert summary["episodes"] == 2 and set(SUMMARY) <= set(summary)
+
+    result = runner.invoke(
+        cli(), ["evaluate", "--policy", "sdb", "--episodes", "1", "--config", str(config_file)]
+    )
+    assert result.exit_code == 0 and "transport_return" in result.output
+
+    result = runner.invoke(cli(), ["evaluate", "--policy", "sdb", "--checkpoint", str(out / "checkpoint.pt")])
+    assert result.exit_code == 2
+    result = runner.invoke(
+        cli(), ["train", "--episodes", "2", "--out", str(out), "--config", str(config_file)]
+    )
+    assert result.exit_code == 2 and "--resume" in result.output
