@@ -4,9 +4,26 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+import numba as nb
 import numpy as np
 
 from skylane.association.candidates import NO_BS
+
+
+@nb.njit(cache=True)
+def _record(old, new, slot, ping_pong_slots, handovers, ping_pongs, link_failures, left_bs, left_slot, eta):
+    for e in range(old.shape[0]):
+        for k in range(old.shape[1]):
+            a, b = old[e, k], new[e, k]
+            eta[e, k] = a != NO_BS and b != NO_BS and a != b
+            if eta[e, k]:
+                handovers[e, k] += 1
+                if b == left_bs[e, k] and slot[e] - left_slot[e, k] <= ping_pong_slots:
+                    ping_pongs[e, k] += 1
+                left_bs[e, k] = a
+                left_slot[e, k] = slot[e]
+            elif a != NO_BS and b == NO_BS:
+                link_failures[e, k] += 1
 
 
 @dataclass
@@ -39,14 +56,10 @@ class HandoverBook:
 
     def record(self, old: np.ndarray, new: np.ndarray, slot: np.ndarray, ping_pong_slots: int) -> np.ndarray:
         """Account the change of serving BS ``old`` -> ``new`` ([E, U]) at ``slot`` ([E]); returns eta [E, U]."""
-        handover = (old != NO_BS) & (new != NO_BS) & (old != new)
-        ping_pong = handover & (new == self.left_bs) & (slot[:, None] - self.left_slot <= ping_pong_slots)
-        self.handovers += handover
-        self.ping_pongs += ping_pong
-        self.link_failures += (old != NO_BS) & (new == NO_BS)
-        self.left_bs = np.where(handover, old, self.left_bs)
-        self.left_slot = np.where(handover, slot[:, None], self.left_slot)
-        return handover
+        eta = np.empty(old.shape, dtype=np.bool_)
+        _record(old, new, slot, ping_pong_slots, self.handovers, self.ping_pongs, self.link_failures,
+                self.left_bs, self.left_slot, eta)  # fmt: skip
+        return eta
 
     def ho_probability(self, slots_elapsed: np.ndarray) -> np.ndarray:
         """xi_k(t): handovers of k so far / slots elapsed (the paper's HO probability in Eq. 14)."""

@@ -175,6 +175,8 @@ class AerialHighwayCore:
         self.wr = np.zeros((E, U, self.n_rf))
         self.load = np.zeros((E, B), dtype=np.int64)
         self._obs = np.zeros((E, U, self.obs_dim), dtype=np.float32)
+        self._fixed_order = np.ascontiguousarray(np.broadcast_to(np.arange(U), (E, U)))
+        self._link_rows = (np.arange(E * U) * B).reshape(E, U)
 
     @staticmethod
     def _initial_layout(config: SkylaneConfig) -> np.ndarray | None:
@@ -246,9 +248,9 @@ class AerialHighwayCore:
 
         # 2. communication reward on the serving link of the geometry the UAVs observed (Eq. 14)
         connected = self.serving != NO_BS
-        i0 = np.maximum(self.serving, 0)[..., None]
-        sir0 = np.take_along_axis(self.sir_db, i0, axis=2)[..., 0]
-        rate0 = np.where(connected, np.take_along_axis(self.rate_bps, i0, axis=2)[..., 0], 0.0)
+        link = self._link_rows + np.maximum(self.serving, 0)  # flat index of each UAV's serving link
+        sir0 = self.sir_db.reshape(-1)[link]
+        rate0 = np.where(connected, self.rate_bps.reshape(-1)[link], 0.0)
         r_tele = comm_reward(normalised_rate(sir0, cfg.reward.sir_ref_db), xi, connected, cfg.reward.w3)
         r_tele = np.where(valid, r_tele, 0.0).astype(np.float32)
 
@@ -298,7 +300,7 @@ class AerialHighwayCore:
 
     def _service_order(self) -> np.ndarray:
         if self.n_uavs <= self.config.association.quota:  # no BS can overflow: the order cannot matter
-            return np.broadcast_to(np.arange(self.n_uavs), (self.n_envs, self.n_uavs))
+            return self._fixed_order
         return np.stack([rng.permutation(self.n_uavs) for rng in self.rngs])
 
     # --------------------------------------------------------------------------------------------- observation

@@ -7,6 +7,7 @@ Arrays are [..., n_uav, n_bs]; interference is summed in mW over the other BSs o
 
 from __future__ import annotations
 
+import functools
 import math
 from dataclasses import dataclass
 from typing import NamedTuple
@@ -149,7 +150,7 @@ class LinkBudget(NamedTuple):
 
 def _required_draws(
     params: RadioParams, shape: tuple[int, ...], los_u: ArrayLike | None, shadow_n: ArrayLike | None
-):
+) -> tuple[NDArray[np.float64] | None, NDArray[np.float64] | None]:
     """Check the random draws that ``params`` needs; both are ignored where unused."""
     draws = {}
     for name, needed, value in (
@@ -206,6 +207,22 @@ def link_budget_reference(
     return LinkBudget(geo.d2d_m, geo.d3d_m, rx, sir, rate_bps(sir, params.bandwidth_hz))
 
 
+@functools.lru_cache(maxsize=16)
+def _row_coefficients(scenario: str, fc_ghz: float, heights: bytes) -> np.ndarray:
+    """Height-only terms of Tables B-1 / B-2 and of the shadowing sigma, once per UAV row (fast.ROW_COEFFICIENTS).
+
+    Cached by the heights' bytes: on a flat highway (or between lane changes of a stacked one) every slot asks for
+    the same rows, and validating and evaluating these terms costs more than the whole numba kernel for one env.
+    """
+    h = np.frombuffer(heights, dtype=np.float64)
+    d1, p1 = los_breakpoints(scenario, h)
+    coef = pathloss_coefficients(scenario, h, fc_ghz)
+    sigmas = shadowing_sigmas_db(scenario, h)
+    out = np.stack([d1, 1.0 / p1, *coef, sigmas.los_db**2, sigmas.nlos_db**2])
+    out.flags.writeable = False  # shared between calls
+    return out
+
+
 def _kernel_array(a: np.ndarray) -> np.ndarray:
     """C-contiguous, writeable float64 (a copy only where needed): one numba signature for every call, since
     numba compiles read-only inputs (e.g. broadcast views) separately."""
@@ -227,7 +244,8 @@ def link_budget(
     ``shadowing``; scaled by ``shadowing_sigma_db``) are the caller's draws of that shape; nothing is drawn
     here.
     """
-    from skylane.radio.fast import link_budget_kernel  # deferred: numba loads its cache on first use only
+    # Deferred: ``import skylane.radio`` (e.g. for config validation) then does not pay numba's import time.
+    from skylane.radio.fast import link_budget_kernel
 
     bs = np.asarray(bs_xy, dtype=np.float64)
     uav = np.asarray(uav_xyz, dtype=np.float64)
@@ -243,11 +261,6 @@ def link_budget(
     rows = (n_env * n_uav, n_bs)  # the kernel works on (env, UAV) rows
     bs = _kernel_array(np.broadcast_to(bs, (*lead, n_bs, 2)).reshape(n_env, n_bs, 2))
     uav = _kernel_array(np.broadcast_to(uav, (*lead, n_uav, 3)).reshape(rows[0], 3).T)  # [3, rows]
-    h = uav[2]
-    # Height-only terms of Tables B-1 / B-2 / shadowing, once per UAV (they are the same for every BS).
-    d1, p1 = los_breakpoints(params.scenario, h)
-    coef = pathloss_coefficients(params.scenario, h, params.fc_ghz)
-    sigmas = shadowing_sigmas_db(params.scenario, h)
     unused = np.empty((0, 0))
     noise_dbm = params.noise_dbm
     out = [np.empty(rows) for _ in LinkBudget._fields]
@@ -256,7 +269,7 @@ def link_budget(
         float(params.h_bs_m),
         uav,
         np.repeat(np.arange(n_env), n_uav),
-        np.stack([d1, 1.0 / p1, *coef, sigmas.los_db**2, sigmas.nlos_db**2]),  # fast.ROW_COEFFICIENTS
+        _row_coefficients(params.scenario, params.fc_ghz, uav[2].tobytes()),
         float(fspl_intercept_db(params.fc_ghz)),
         LOS_FLOORED_BY_FSPL[params.scenario],
         NLOS_FLOORED_BY_LOS[params.scenario],
