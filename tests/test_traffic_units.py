@@ -118,6 +118,32 @@ def test_steering_saturates_for_a_full_lane_change() -> None:
     assert steering_control(496.0, 0.0, 10.0, 2, P._packed) == pytest.approx(math.sqrt(3 / 7), abs=1e-15)
 
 
+def test_substep_matches_highway_env_formulas_to_rounding() -> None:
+    """One controlled substep against highway-env's literal chain (asin / atan / tan), random poses."""
+    rng = np.random.default_rng(11)
+    dt, half_length, kp_lat, kp_heading = 1 / 15, 2.5, 1 / 0.6, 5.0
+    for _ in range(200):
+        offset, heading, speed = rng.uniform(-4.5, 4.5), rng.uniform(-0.6, 0.6), rng.uniform(0.5, 25.0)
+        st = _state(x=[300.0], y=[500.0 + offset], heading=[heading], speed=[speed], controlled=[True])
+        st.target_lane[0, 0] = 2  # centre y = 500
+        # ControlledVehicle.steering_control, then Vehicle.step
+        heading_ref = float(
+            np.clip(math.asin(np.clip(-kp_lat * offset / speed, -1, 1)), -math.pi / 4, math.pi / 4)
+        )
+        rate = kp_heading * (((heading_ref - heading + math.pi) % (2 * math.pi)) - math.pi)
+        slip = math.asin(np.clip(half_length / speed * rate, -1, 1))
+        delta = float(np.clip(math.atan(2 * math.tan(slip)), -math.pi / 3, math.pi / 3))
+        beta = math.atan(0.5 * math.tan(delta))
+        x = 300.0 + speed * math.cos(heading + beta) * dt
+        y = 500.0 + offset + speed * math.sin(heading + beta) * dt
+        new_heading = heading + speed * math.sin(beta) / half_length * dt
+        step_substeps(st, P, 1)
+        assert st.x[0, 0] == pytest.approx(x, abs=1e-12)
+        assert st.y[0, 0] == pytest.approx(y, abs=1e-12)
+        assert st.heading[0, 0] == pytest.approx(new_heading, abs=1e-13)
+        assert st.steering[0, 0] == pytest.approx(delta, abs=1e-12)
+
+
 def test_wrap_to_pi() -> None:
     assert wrap_to_pi(3 * math.pi / 2) == pytest.approx(-math.pi / 2, abs=1e-12)
     assert wrap_to_pi(-3 * math.pi / 2) == pytest.approx(math.pi / 2, abs=1e-12)
@@ -293,6 +319,8 @@ def test_slot_is_fifteen_substeps_and_envs_are_independent() -> None:
 
 
 def test_autopilot_flies_like_a_background_idm_vehicle() -> None:
+    # vehicle 0 (15 m/s, wants 20) is 30 m behind a 10 m/s leader in lane 2; lane 1 is free, lane 3 has a
+    # 12 m/s vehicle just ahead: MOBIL moves it left within the first slot, without MOBIL it stays stuck
     common = {
         "x": [300.0, 330.0, 315.0],
         "y": [500.0, 500.0, 504.0],
@@ -301,13 +329,29 @@ def test_autopilot_flies_like_a_background_idm_vehicle() -> None:
     }
     auto = _state(**common, controlled=[True, False, False], autopilot=[True, False, False])
     background = _state(**common)
-    auto.speed_index[:] = 0
+    auto.target_speed[0, 0] = 20.0  # write_env snapped it to the set-point grid (20 is on it)
     for _ in range(6):
         apply_meta_actions(auto, P, np.array([[SLOWER, -1, -1]]))  # ignored: autopilot
         step_slot(auto, P)
         step_slot(background, P)
     np.testing.assert_array_equal(auto.f, background.f)
-    assert auto.target_lane[0, 0] != 2 or auto.lane[0, 0] != 2  # MOBIL overtook the slow leader
+    assert auto.lane[0].tolist() == [1, 2, 3] and auto.x[0, 0] > auto.x[0, 1]  # overtook on the left
+
+    no_mobil = TrafficParams(enable_lane_change=False)
+    stuck = _state(no_mobil, **common)
+    for _ in range(6):
+        step_slot(stuck, no_mobil)
+    assert stuck.lane[0].tolist() == [2, 2, 3] and stuck.x[0, 0] < stuck.x[0, 1] - 10.0
+    assert stuck.speed[0, 0] < 10.0  # follows the leader's 10 m/s at the IDM gap
+
+
+def test_lane_is_rescored_after_a_jump_of_several_lanes() -> None:
+    # the kernel scores only the previous lane and its neighbours, and falls back to all lanes at the edge
+    st = _state(x=[300.0], y=[492.0], speed=[10.0], controlled=[True])
+    st.y[0, 0] = 508.0  # moved by hand from lane 0 to lane 4
+    st.target_lane[0, 0] = 4
+    step_substeps(st, P, 1)
+    assert st.lane[0, 0] == 4
 
 
 # ---------------------------------------------------------------- construction and validation

@@ -139,6 +139,8 @@ def measure_traffic(
         hw_work = hw_envs * n_vehicles * substeps * slots
         result["highway_env_vehicle_substeps_per_s"] = hw_work / hw_wall
         result["highway_env_vehicle_substeps_per_cpu_s"] = hw_work / hw_cpu
-        result["ratio"] = result["traffic_vehicle_substeps_per_s"] / result["highway_env_vehicle_substeps_per_s"]
+        result["ratio"] = (
+            result["traffic_vehicle_substeps_per_s"] / result["highway_env_vehicle_substeps_per_s"]
+        )
         result["ratio_cpu"] = result["traffic_vehicle_substeps_per_cpu_s"] / (hw_work / hw_cpu)
     return result

@@ -8,7 +8,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from .jit import kernel
+from .jit import inlined_kernel, kernel
 from .layout import (
     B_ACTIVE,
     B_CRASHED,
@@ -113,7 +113,7 @@ def are_polygons_intersecting(
     return intersecting, will_intersect, 0.0, 0.0
 
 
-@kernel
+@inlined_kernel
 def handle_collisions(
     fe: np.ndarray,
     be: np.ndarray,

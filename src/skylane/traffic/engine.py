@@ -11,6 +11,12 @@ Order of operations per substep and environment copy (highway-env 1.12 ``Abstrac
 Meta-actions are applied beforehand by :func:`skylane.traffic.apply_meta_actions`, which is equivalent to
 highway-env applying them at the first substep of the slot because ``Road.act`` recomputes the low-level
 command of a controlled vehicle from its targets right after.
+
+The autopilot (``TrafficState.autopilot``) flies a controlled UAV with ``IDMVehicle.act`` itself: direct
+low-level commands from IDM + MOBIL towards the UAV's current target speed, its meta-actions ignored.
+Inactive vehicles are skipped everywhere (they neither act, move, collide nor count as neighbours). The MOBIL
+timer advances for every active vehicle (highway-env's controlled ``MDPVehicle`` has none; it only matters
+once the autopilot flies the UAV).
 """
 
 from __future__ import annotations
@@ -20,7 +26,7 @@ import numpy as np
 from .collisions import handle_collisions
 from .controllers import speed_control, steering_control
 from .idm import cached_free_road_acceleration, idm_acceleration, neighbour_vehicles
-from .jit import kernel
+from .jit import inlined_kernel, kernel
 from .kinematics import bicycle_step
 from .layout import (
     B_ACTIVE,
@@ -39,10 +45,11 @@ from .layout import (
     I_TARGET_LANE,
 )
 from .mobil import change_lane_policy
-from .params import P_ACC_MAX, P_DT, P_ENABLE_LANE_CHANGE
+from .params import P_ACC_MAX, P_DT, P_ENABLE_LANE_CHANGE, P_LANE_CHANGE_DELAY, TrafficParams
+from .state import TrafficState
 
 
-@kernel
+@inlined_kernel
 def controlled_act(fe: np.ndarray, ie: np.ndarray, v: int, p: np.ndarray) -> None:
     """Low-level command of a controlled UAV towards its target lane and speed (``ControlledVehicle.act``)."""
     fe[F_SIN_BETA, v] = steering_control(
@@ -51,7 +58,7 @@ def controlled_act(fe: np.ndarray, ie: np.ndarray, v: int, p: np.ndarray) -> Non
     fe[F_ACCELERATION, v] = speed_control(fe[F_TARGET_SPEED, v], fe[F_SPEED, v], p)
 
 
-@kernel
+@inlined_kernel
 def idm_act(
     fe: np.ndarray,
     ie: np.ndarray,
@@ -70,12 +77,16 @@ def idm_act(
     """
     if be[B_CRASHED, v]:
         return
-    if p[P_ENABLE_LANE_CHANGE] != 0.0:
+    lane = ie[I_LANE, v]
+    # change_lane_policy returns at once unless a change is under way or its timer is due: test that here,
+    # sparing the call in most substeps
+    if p[P_ENABLE_LANE_CHANGE] != 0.0 and (
+        lane != ie[I_TARGET_LANE, v] or p[P_LANE_CHANGE_DELAY] < fe[F_TIMER, v]
+    ):
         change_lane_policy(fe, ie, be, cos_h, sin_h, free_cache, v, p, lanes_count)
     target = ie[I_TARGET_LANE, v]
     fe[F_SIN_BETA, v] = steering_control(fe[F_Y, v], fe[F_HEADING, v], fe[F_SPEED, v], target, p)
     free = cached_free_road_acceleration(fe, free_cache, v, fe[F_DELTA, v], p)
-    lane = ie[I_LANE, v]
     front, _ = neighbour_vehicles(fe, be, v, lane, p)
     acceleration = idm_acceleration(fe, cos_h, sin_h, v, front, free, p)
     if lane != target:
@@ -143,7 +154,7 @@ def _scratch(n_vehicles: int) -> np.ndarray:
     return np.empty(3 * n_vehicles + 20)
 
 
-def step_slot(state, params) -> np.ndarray:
+def step_slot(state: TrafficState, params: TrafficParams) -> np.ndarray:
     """Advance every copy by one slot (``simulation_frequency // policy_frequency`` substeps).
 
     Returns bool [n_envs, n_vehicles]: the vehicles that became crashed during this slot.
@@ -151,7 +162,7 @@ def step_slot(state, params) -> np.ndarray:
     return step_substeps(state, params, params.substeps_per_slot)
 
 
-def step_substeps(state, params, n_substeps: int) -> np.ndarray:
+def step_substeps(state: TrafficState, params: TrafficParams, n_substeps: int) -> np.ndarray:
     """Advance every copy by ``n_substeps`` physics steps (traces, tests); returns newly crashed vehicles."""
     f = state.f
     crashed_now = np.empty((f.shape[0], f.shape[2]), dtype=np.bool_)

@@ -30,7 +30,7 @@ def build_road(
     speed_limit: float = 30.0,
     lane_changes: bool = True,
     target_speeds: Sequence[float] = (20.0, 25.0, 30.0),
-):
+) -> tuple[object, list]:
     """A highway-env ``Road`` with the scenario's vehicles; returns the road and its controlled vehicles."""
     from highway_env.road.lane import LineType, StraightLane
     from highway_env.road.road import Road, RoadNetwork

@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from .jit import kernel
+from .jit import inlined_kernel, kernel
 from .layout import (
     B_CRASHED,
     B_HAS_IMPACT,
@@ -67,40 +67,33 @@ def lane_center_y(lane: int, p: np.ndarray) -> float:
 
 
 @kernel
-def _best_lane_with(
-    y: float, low: int, high: int, overshoot: float, undershoot: float, angle: float, p: np.ndarray
-) -> int:
-    """First lane of [low, high] with the smallest ``distance_with_heading`` (numpy.argmin tie-break)."""
-    best = low
+def closest_lane(x: float, y: float, heading: float, hint: int, p: np.ndarray, lanes_count: int) -> int:
+    """Index of the lane closest to a pose (``RoadNetwork.get_closest_lane_index`` with heading weight 1).
+
+    The distance is ``AbstractLane.distance_with_heading``: |lateral| plus the longitudinal overshoot beyond
+    the lane ends plus |heading - lane heading|; ties go to the lower index like ``numpy.argmin``. The terms
+    other than |lateral| are common to all lanes, so on the road a vehicle clearly inside lane ``hint`` (its
+    previous lane; |lateral| < w/2 - 1 nm, far more than the rounding of the sums) is in that lane; otherwise
+    (or with ``hint`` < 0) every lane is scored.
+    """
+    overshoot = max(x - p[P_ROAD_LENGTH], 0.0)
+    undershoot = max(0.0 - x, 0.0)
+    if (
+        hint >= 0
+        and overshoot == 0.0
+        and undershoot == 0.0
+        and abs(y - lane_center_y(hint, p)) < 0.5 * p[P_LANE_WIDTH] - 1e-9
+    ):
+        return hint
+    angle = 1.0 * abs(wrap_to_pi(heading - 0.0))
+    best = 0
     best_d = np.inf
-    for k in range(low, high + 1):
+    for k in range(lanes_count):
         d = abs(y - lane_center_y(k, p)) + overshoot + undershoot + angle
         if d < best_d:
             best_d = d
             best = k
     return best
-
-
-@kernel
-def closest_lane(x: float, y: float, heading: float, hint: int, p: np.ndarray, lanes_count: int) -> int:
-    """Index of the lane closest to a pose (``RoadNetwork.get_closest_lane_index`` with heading weight 1).
-
-    The distance is ``AbstractLane.distance_with_heading``: |lateral| plus the longitudinal overshoot beyond
-    the lane ends plus |heading - lane heading|; ties go to the lower index like ``numpy.argmin``. Vehicles
-    move less than a lane per substep, so only ``hint`` (the previous lane) and its neighbours are scored;
-    when the best of those is at the edge of that window (or ``hint`` < 0) every lane is scored.
-    """
-    # the terms other than |lateral|, summed in highway-env's order after it (same for every lane)
-    overshoot = max(x - p[P_ROAD_LENGTH], 0.0)
-    undershoot = max(0.0 - x, 0.0)
-    angle = 1.0 * abs(wrap_to_pi(heading - 0.0))
-    if hint >= 0:
-        low = max(hint - 1, 0)
-        high = min(hint + 1, lanes_count - 1)
-        best = _best_lane_with(y, low, high, overshoot, undershoot, angle, p)
-        if not ((best == low and low > 0) or (best == high and high < lanes_count - 1)):
-            return best
-    return _best_lane_with(y, 0, lanes_count - 1, overshoot, undershoot, angle, p)
 
 
 @kernel
@@ -110,7 +103,7 @@ def is_reachable_from(x: float, y: float, lane: int, p: np.ndarray) -> bool:
     return abs(lateral) <= 2 * p[P_LANE_WIDTH] and 0 <= x < p[P_ROAD_LENGTH] + p[P_LENGTH]
 
 
-@kernel
+@inlined_kernel
 def bicycle_step(
     fe: np.ndarray,
     ie: np.ndarray,

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from typing import TYPE_CHECKING
+
 import numpy as np
 
 from .jit import kernel
@@ -18,6 +20,9 @@ from .layout import (
     I_TARGET_LANE,
 )
 from .params import TrafficParams
+
+if TYPE_CHECKING:
+    from .state import TrafficState
 
 LANE_LEFT = 0
 IDLE = 1
@@ -87,7 +92,7 @@ def _apply_meta_actions(
     return 0
 
 
-def apply_meta_actions(state, params: TrafficParams, actions: np.ndarray) -> None:
+def apply_meta_actions(state: TrafficState, params: TrafficParams, actions: np.ndarray) -> None:
     """Apply one meta-action per vehicle: 0 LANE_LEFT, 1 IDLE, 2 LANE_RIGHT, 3 FASTER, 4 SLOWER, -1 none.
 
     ``MDPVehicle.act`` semantics: FASTER / SLOWER move the target-speed index from the index nearest to the
