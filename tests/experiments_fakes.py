@@ -6,6 +6,8 @@ folder is on the driver's sys.path, which spawned children inherit).
 
 from __future__ import annotations
 
+import os
+import time
 import zlib
 from pathlib import Path
 
@@ -63,3 +65,10 @@ def real_or_fail(cell: Cell, work_dir: Path) -> CellRun:
     if cell.algo == "ddqn":
         raise RuntimeError("ddqn exploded on purpose")
     return train_and_evaluate(cell, work_dir)
+
+
+def slow_run(cell: Cell, work_dir: Path) -> CellRun:
+    """``fake_run`` after a second of sleep; writes its process id to ``work_dir/pid`` first."""
+    (work_dir / "pid").write_text(str(os.getpid()))
+    time.sleep(1.0)
+    return fake_run(cell, work_dir)

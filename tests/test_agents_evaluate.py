@@ -7,6 +7,7 @@ import json
 
 import numpy as np
 import pytest
+import torch
 import typer
 from typer.testing import CliRunner
 
@@ -145,3 +146,11 @@ def test_train_and_evaluate_commands(tmp_path):
         cli(), ["train", "--episodes", "2", "--out", str(out), "--config", str(config_file)]
     )
     assert result.exit_code == 2 and "--resume" in result.output
+
+
+@pytest.mark.skipif(torch.cuda.is_available(), reason="needs a machine without a CUDA GPU")
+def test_train_on_a_missing_gpu_is_a_clear_error(tmp_path):
+    config_file = save_config(scenario(), tmp_path / "small.toml")
+    args = ["train", "--episodes", "1", "--out", str(tmp_path / "run"), "--config", str(config_file)]
+    result = CliRunner().invoke(cli(), [*args, "--device", "cuda"])
+    assert result.exit_code == 2 and "no CUDA GPU" in result.output

@@ -99,7 +99,7 @@ def test_masked_sub_actions_do_not_enter_the_dueling_aggregation(mode, expected)
 
 
 def test_gather_branches_picks_each_branch_at_its_own_sub_action():
-    q = [torch.tensor([[0.0, 1.0, 2.0, 3.0, 4.0]]), torch.tensor([[10.0, 20.0, 30.0]])]
+    q = torch.tensor([[[0.0, 1.0, 2.0, 3.0, 4.0], [10.0, 20.0, 30.0, -1.0, -1.0]]])  # tele padded to width 5
     assert gather_branches(q, torch.tensor([[3, 1]])).tolist() == [[3.0, 20.0]]
 
 
@@ -209,37 +209,37 @@ def test_joint_layout_round_trip_and_mask():
     joint = layout.to_branches(actions)
     assert joint[:, 0].tolist() == [11, 1]  # 3 * 3 + 2, 0 * 3 + 1
     assert layout.to_env(joint).tolist() == actions.tolist()
-    mask = np.array([[T, F, T, T, T, T, T, F]])
-    (joint_mask,) = layout.branch_masks(mask)
+    masks = layout.branch_masks(torch.tensor([[T, F, T, T, T, T, T, F]]))
+    assert masks.shape == (1, 1, 15)
     # transport 1 masked -> joints 3..5 invalid; tele 2 masked -> joints 2, 5, 8, 11, 14 invalid
-    assert np.flatnonzero(joint_mask[0]).tolist() == [0, 1, 6, 7, 9, 10, 12, 13]
+    assert torch.nonzero(masks[0, 0]).flatten().tolist() == [0, 1, 6, 7, 9, 10, 12, 13]
 
 
 def test_a_branch_with_nothing_valid_falls_back_to_all_valid():
     layout = ActionLayout((5, 3))
-    tran, tele = layout.branch_masks(torch.tensor([[T, T, T, T, T, F, F, F]]))
-    assert tele.tolist() == [[T, T, T]] and tran.all()
+    masks = layout.branch_masks(torch.tensor([[T, T, T, T, T, F, F, F]]))
+    # tele (3 sub-actions, padded to width 5): all 3 valid, the 2 padding entries stay invalid
+    assert masks.tolist() == [[[T, T, T, T, T], [T, T, T, F, F]]]
+
+
+def test_padding_of_the_narrower_branch_is_masked():
+    layout = ActionLayout((5, 3))
+    masks = layout.branch_masks(torch.tensor([[T, F, T, T, T, F, T, T]]))
+    assert masks.tolist() == [[[T, F, T, T, T], [F, T, T, F, F]]]
 
 
 def test_trunk_gradient_is_scaled_by_one_over_d_plus_one():
-    torch.manual_seed(0)
-    net = BranchingDuelingNet(OBS_DIM, DIMS, hidden=(8,), value_hidden=4, advantage_hidden=4)
-    obs = torch.randn(6, OBS_DIM)
-
-    def grads(scale: float) -> tuple[torch.Tensor, torch.Tensor]:
-        net.zero_grad()
-        net.trunk_grad_scale = scale
-        value, advantages = net(obs)
-        (value.sum() + sum(a.sum() for a in advantages)).backward()
-        return net.trunk[0].weight.grad.clone(), net.streams_hidden.weight.grad.clone()
-
-    trunk_scaled, head_scaled = grads(1.0 / 3.0)  # D = 2 branches + the value stream
-    trunk_plain, head_plain = grads(1.0)
-    assert net.trunk_grad_scale == 1.0 and BranchingDuelingNet(
-        OBS_DIM, DIMS
-    ).trunk_grad_scale == pytest.approx(1 / 3)
-    torch.testing.assert_close(trunk_scaled * 3.0, trunk_plain)
-    torch.testing.assert_close(head_scaled, head_plain)  # the streams themselves are not rescaled
+    learner = Learner(agent(grad_clip=1e6), OBS_DIM, DIMS, seed=3)
+    assert learner.online.trunk_grad_scale == pytest.approx(1 / 3)  # D = 2 branches + the value stream
+    b = batch()
+    b.obs = torch.linspace(-1, 1, OBS_DIM)[None]
+    learner.loss(b).backward()
+    plain = {name: p.grad.clone() for name, p in learner.online.named_parameters()}
+    learner.update(b)  # the gradients stay in .grad after the step
+    for name, p in learner.online.named_parameters():
+        scale = 1 / 3 if name.startswith("trunk.") else 1.0  # the streams themselves are not rescaled
+        torch.testing.assert_close(p.grad, plain[name] * scale, msg=name)
+    assert plain["trunk.0.weight"].abs().sum() > 0
 
 
 def test_fused_streams_are_block_diagonal():
@@ -248,8 +248,9 @@ def test_fused_streams_are_block_diagonal():
     # value rows 0..3 feed only column 0; transport rows 4..7 only columns 1..5; tele rows 8..11 only 6..8
     assert torch.count_nonzero(w[:4, 1:]) == 0 and torch.count_nonzero(w[4:8, :1]) == 0
     assert torch.count_nonzero(w[4:8, 6:]) == 0 and torch.count_nonzero(w[8:, :6]) == 0
-    value, (a_tran, a_tele) = net(torch.randn(3, OBS_DIM))
-    assert value.shape == (3, 1) and a_tran.shape == (3, 5) and a_tele.shape == (3, 3)
+    value, advantages = net(torch.randn(3, OBS_DIM))
+    assert value.shape == (3, 1, 1) and advantages.shape == (3, 2, 5)  # tele padded from 3 to 5
+    torch.testing.assert_close(advantages[:, 1, 3:], advantages[:, 1, 2:3].expand(3, 2))
 
 
 def test_update_clips_the_gradient_norm_and_copies_the_target():

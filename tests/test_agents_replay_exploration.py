@@ -77,11 +77,11 @@ def test_random_sub_actions_only_among_unmasked():
     mask = np.zeros((3000, 5), bool)
     mask[:1000, [1, 3]] = True
     mask[1000:2000, 4] = True
-    # rows 2000.. have nothing valid: treated as all valid
+    # rows 2000.. have nothing valid: sub-action 0
     picks = random_valid(mask, rng)
     assert set(picks[:1000].tolist()) == {1, 3} and abs((picks[:1000] == 1).mean() - 0.5) < 0.06
     assert set(picks[1000:2000].tolist()) == {4}
-    assert set(picks[2000:].tolist()) == {0, 1, 2, 3, 4}
+    assert set(picks[2000:].tolist()) == {0}
 
 
 def test_each_branch_explores_on_its_own_coin():
@@ -89,7 +89,7 @@ def test_each_branch_explores_on_its_own_coin():
     n = 20_000
     greedy = np.zeros((n, 2), np.int64)
     # sub-action 0 (the greedy one) is masked, so an explored entry is exactly one that is not 0
-    masks = [np.tile([False, True, True, True, True], (n, 1)), np.tile([False, True, True], (n, 1))]
+    masks = np.tile([[False, True, True, True, True], [False, True, True, False, False]], (n, 1, 1))
     explored = epsilon_greedy(greedy, masks, 0.5, rng) != 0
     p0, p1, both = explored[:, 0].mean(), explored[:, 1].mean(), (explored[:, 0] & explored[:, 1]).mean()
     # independent coins: P(each) = 0.5, P(both) = 0.25 (one shared coin would give P(both) = 0.5)
@@ -98,7 +98,7 @@ def test_each_branch_explores_on_its_own_coin():
 
 
 def test_exploration_draws_do_not_depend_on_epsilon():
-    masks = [np.ones((6, 5), bool), np.ones((6, 3), bool)]
+    masks = np.ones((6, 2, 5), bool)
     a, b = np.random.default_rng(5), np.random.default_rng(5)
     epsilon_greedy(np.zeros((6, 2), np.int64), masks, 0.0, a)
     epsilon_greedy(np.zeros((6, 2), np.int64), masks, 1.0, b)

@@ -110,6 +110,7 @@ def _check_real_sweep(report, out):
     assert str(os.getpid()) not in hosts
 
 
+@pytest.mark.slow
 def test_tiny_real_sweep_on_local_processes(tmp_path):
     executor = LocalExecutor(workers=2)
     try:
@@ -121,6 +122,7 @@ def test_tiny_real_sweep_on_local_processes(tmp_path):
     _check_real_sweep(report, tmp_path)
 
 
+@pytest.mark.slow
 @pytest.mark.ray
 def test_tiny_real_sweep_on_ray(tmp_path):
     pytest.importorskip("ray")

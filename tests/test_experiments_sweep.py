@@ -4,6 +4,11 @@ from __future__ import annotations
 
 import json
 import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
 
 import pytest
 
@@ -116,3 +121,44 @@ def test_result_json_is_written_last(tmp_path, monkeypatch):
     assert store.is_done(cell) and json.loads((store.cell_dir(cell) / "result.json").read_text())[
         "summary"
     ] == {"x": 1.0}
+
+
+KILL_SCRIPT = """
+import sys
+sys.path.insert(0, {tests!r})
+from experiments_fakes import slow_run
+from skylane.experiments.executors import LocalExecutor
+from skylane.experiments.grid import GridSpec
+from skylane.experiments.sweep import run_sweep
+
+cells = GridSpec(algos=("sdb",), seeds=tuple(range(8)), eval_episodes=2).cells()
+run_sweep(cells, {out!r}, run_cell=slow_run, executor=LocalExecutor(workers=1), progress=False)
+"""
+
+
+def test_killed_sweep_loses_only_the_cell_in_flight(tmp_path):
+    out = tmp_path / "sweep"
+    script = KILL_SCRIPT.format(tests=str(Path(__file__).parent), out=str(out))
+    proc = subprocess.Popen([sys.executable, "-c", script], stderr=subprocess.PIPE, text=True)
+    cells = GridSpec(algos=("sdb",), seeds=tuple(range(8)), eval_episodes=2).cells()
+    store = ResultStore(out)
+    deadline = time.monotonic() + 60
+    while not any(store.is_done(c) for c in cells):  # the first cell is recorded
+        assert proc.poll() is None and time.monotonic() < deadline, proc.stderr.read() if proc.stderr else ""
+        time.sleep(0.1)
+    proc.send_signal(signal.SIGTERM)
+    proc.wait(timeout=30)
+    done = [c for c in cells if store.is_done(c)]
+    assert proc.returncode != 0 and 1 <= len(done) < len(cells)
+    assert not any(store.is_failed(c) for c in cells)  # an interrupted cell is not a failure
+    # the worker of the cell in flight was stopped with the sweep
+    pids = {
+        int((store.work_dir(c) / "pid").read_text()) for c in cells if (store.work_dir(c) / "pid").exists()
+    }
+    time.sleep(0.5)
+    for pid in pids:
+        with pytest.raises(ProcessLookupError):
+            os.kill(pid, 0)
+    calls: list[str] = []
+    report = run_sweep(cells, out, run_cell=counting(calls), executor=InlineExecutor(), progress=False)
+    assert sorted(calls) == sorted(c.label for c in cells if c not in done) and report.ok

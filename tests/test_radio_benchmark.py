@@ -9,6 +9,7 @@ def test_measure_radio_reports_links_per_second():
     result = measure_radio(n_envs=8, n_uavs=2, n_bs=3, repeats=2)
     assert set(result) == {
         "radio_links_per_s",
+        "radio_links_per_cpu_s",
         "radio_links_per_s_numpy",
         "radio_ms_per_batch",
         "radio_ms_per_batch_numpy",

@@ -113,6 +113,7 @@ def _random_layout(rng, scenario, n_env=4, n_uav=5, n_bs=15, h_bs=25.0):
     # Above a BS at nearly its antenna height (d3D under the 1 m floor), where the scenario allows it.
     uav[1, 1, :] = (*bs[1, 4], max(h_bs, lo) + 0.3)
     uav[2, 2, :2] = bs[2, 5] + (0.0, 40.0)  # due north of a BS: azimuth 90 deg exactly
+    uav[3, 3, :2] = (30_000.0, -20_000.0)  # far outside the area: P_LoS's exp underflows, tiny powers
     return bs, uav
 
 
@@ -124,8 +125,9 @@ _OPTIONS = list(
 @pytest.mark.parametrize(("scenario", "pathloss", "los_mode", "shadowing", "noise"), _OPTIONS)
 def test_fast_kernel_matches_the_reference(scenario, pathloss, los_mode, shadowing, noise):
     rng = np.random.default_rng(_OPTIONS.index((scenario, pathloss, los_mode, shadowing, noise)))
-    for tilt_deg, h_bs in ((10.0, 25.0), (rng.uniform(-60.0, 60.0), 0.0)):
+    for tilt_deg, h_bs, n_elements in ((10.0, 25.0, 8), (rng.uniform(-60.0, 60.0), 0.0, 16)):
         params = RadioParams(
+            n_elements=n_elements,
             scenario=scenario,
             pathloss=pathloss,
             los_mode=los_mode,
@@ -241,3 +243,29 @@ def test_rate_is_monotone_in_sir(sir, step):
     assert rate_bps(sir + step, 10e6) >= rate_bps(sir, 10e6)
     assert normalised_rate(sir + step) >= normalised_rate(sir)
     assert 0.0 <= normalised_rate(sir) <= 1.0
+
+
+_coord = st.one_of(st.sampled_from([0.0, 1e-9, 100.0]), st.floats(-3000.0, 3000.0))
+
+
+@settings(max_examples=200, deadline=None)
+@given(
+    st.sampled_from(SCENARIOS),
+    _coord,
+    _coord,
+    st.floats(0.0, 1.0),
+    st.floats(0.0, 40.0),
+    st.floats(-90.0, 90.0),
+    st.integers(1, 32),
+)
+def test_fast_kernel_matches_the_reference_anywhere(scenario, x, y, fraction, h_bs, tilt_deg, n_elements):
+    # Two BSs, one at the origin; the UAV anywhere, including straight above it and at its height.
+    lo, hi = altitude_range(scenario)
+    h = max(lo + (hi - lo) * fraction, np.nextafter(lo, np.inf))
+    params = RadioParams(scenario=scenario, h_bs_m=h_bs, tilt_deg=tilt_deg, n_elements=n_elements)
+    bs = np.array([[[0.0, 0.0], [350.0, -120.0]]])
+    uav = np.array([[[x, y, h]]])
+    fast, ref = link_budget(params, bs, uav), link_budget_reference(params, bs, uav)
+    for got, want in zip(fast, ref, strict=True):
+        assert np.all(np.isfinite(got))
+        np.testing.assert_allclose(got, want, rtol=1e-9, atol=1e-8)

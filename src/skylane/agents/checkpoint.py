@@ -106,11 +106,18 @@ def save_checkpoint(state: dict[str, Any], path: str | os.PathLike[str]) -> Path
     os.close(fd)
     try:
         torch.save({"format": FORMAT, "version": VERSION, **state}, tmp)
+        os.chmod(tmp, 0o666 & ~_umask())  # mkstemp makes the file private; a checkpoint is an ordinary file
         os.replace(tmp, path)
     except BaseException:
         Path(tmp).unlink(missing_ok=True)
         raise
     return path
+
+
+def _umask() -> int:
+    mask = os.umask(0)
+    os.umask(mask)
+    return mask
 
 
 def load_checkpoint(path: str | os.PathLike[str], map_location: str | torch.device = "cpu") -> dict[str, Any]:

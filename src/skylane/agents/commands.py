@@ -53,19 +53,19 @@ def _scenario(config_file: Path | None, overrides: dict[str, Any]) -> Any:
 
 def train_command(
     out: Annotated[Path, typer.Option(help="output folder (metrics.csv, config.toml, tb/, checkpoint.pt)")],
-    algo: Annotated[Algo | None, typer.Option(help="learner [default: bddqn, or the config's]")] = None,
+    algo: Annotated[Algo | None, typer.Option(help="learner (default: bddqn, or the config's)")] = None,
     episodes: Annotated[int, typer.Option(min=1, help="training episodes (in total, when resuming)")] = 2000,
-    seed: Annotated[int | None, typer.Option(min=0, help="master seed [default: 0, or the config's]")] = None,
-    target_speed: Annotated[float | None, typer.Option(help="target speed v, m/s [default: 10]")] = None,
-    n_bs: Annotated[int | None, typer.Option(help="number of base stations [default: 15]")] = None,
+    seed: Annotated[int | None, typer.Option(min=0, help="master seed (default: 0, or the config's)")] = None,
+    target_speed: Annotated[float | None, typer.Option(help="target speed v, m/s (default: 10)")] = None,
+    n_bs: Annotated[int | None, typer.Option(help="number of base stations (default: 15)")] = None,
     config: Annotated[Path | None, typer.Option(help="a skylane TOML config")] = None,
     resume: Annotated[bool, typer.Option(help="continue the run in --out from its checkpoint")] = False,
-    device: Annotated[Device | None, typer.Option(help="torch device [default: auto]")] = None,
+    device: Annotated[Device | None, typer.Option(help="torch device (default: auto)")] = None,
     checkpoint_every: Annotated[int, typer.Option(min=1, help="episodes between checkpoints")] = 100,
 ) -> None:
     """Train BDQN, BDDQN or DDQN on the aerial highway (the paper's Algorithm 1)."""
     from skylane.agents.checkpoint import CheckpointError
-    from skylane.agents.train import train
+    from skylane.agents.train import DeviceError, train
 
     cfg = _scenario(
         config,
@@ -79,7 +79,7 @@ def train_command(
     )
     try:
         result = train(cfg, episodes, out, resume=resume, progress=True, checkpoint_every=checkpoint_every)
-    except (CheckpointError, FileExistsError, RuntimeError) as err:
+    except (CheckpointError, FileExistsError, DeviceError, ValueError) as err:
         _fail(str(err))
     typer.echo(
         f"{result.episodes} episodes, {result.updates} updates in {result.wall_s:.1f} s "
@@ -95,7 +95,7 @@ def evaluate_command(
     as_json: Annotated[bool, typer.Option("--json", help="print one JSON object")] = False,
     config: Annotated[
         Path | None,
-        typer.Option(help="scenario TOML [default: the checkpoint's config, or SPEC.md's defaults]"),
+        typer.Option(help="scenario TOML (default: the checkpoint's config, or SPEC.md's defaults)"),
     ] = None,
     target_speed: Annotated[float | None, typer.Option(help="override the target speed v, m/s")] = None,
     n_bs: Annotated[int | None, typer.Option(help="override the number of base stations")] = None,

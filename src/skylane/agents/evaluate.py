@@ -69,8 +69,10 @@ class GreedyPolicy:
             )
         device = self.learner.device
         obs_t = torch.from_numpy(obs.reshape(n_envs * n_uavs, -1)).to(device)
-        mask_t = torch.from_numpy(mask.reshape(n_envs * n_uavs, -1)).to(device)
-        branch_actions = self.learner.greedy(obs_t, mask_t)
+        masks = self.learner.layout.branch_masks(
+            torch.from_numpy(mask.reshape(n_envs * n_uavs, -1)).to(device)
+        )
+        branch_actions = self.learner.greedy(obs_t, masks)
         return self.learner.layout.to_env(branch_actions).cpu().numpy().reshape(n_envs, n_uavs, 2), None
 
 

@@ -25,9 +25,9 @@ def random_valid(mask: np.ndarray, rng: np.random.Generator) -> np.ndarray:
     """One uniformly random True index per row of ``mask`` [N, n] -> int64 [N].
 
     Draws exactly N uniforms whatever the mask, so the generator's stream does not depend on the masks seen.
-    A row with no True entry is treated as all-True.
+    A row with no True entry gives 0 (never the case for masks from ActionLayout.branch_masks; index 0 exists
+    in every branch, whereas a padded row made all-True could pick a padding index).
     """
-    mask = np.where(mask.any(axis=1, keepdims=True), mask, True)
     counts = mask.sum(axis=1)
     k = np.minimum((rng.random(mask.shape[0]) * counts).astype(np.int64), counts - 1)
     # The k-th True entry of each row: the first column where the running count of True entries exceeds k.
@@ -35,15 +35,15 @@ def random_valid(mask: np.ndarray, rng: np.random.Generator) -> np.ndarray:
 
 
 def epsilon_greedy(
-    greedy: np.ndarray, masks: list[np.ndarray], epsilon: float, rng: np.random.Generator
+    greedy: np.ndarray, masks: np.ndarray, epsilon: float, rng: np.random.Generator
 ) -> np.ndarray:
     """Branch sub-actions [N, D]: ``greedy`` [N, D] with each entry replaced, on its own coin of probability
-    ``epsilon``, by a random unmasked sub-action of its branch (``masks[d]`` [N, n_d]).
+    ``epsilon``, by a random unmasked sub-action of its branch (``masks`` bool [N, D, width], padding False).
 
     The random draws are made for every entry (2 D N uniforms per call), so the stream consumed, and hence
     every later draw, is the same whatever epsilon is.
     """
     n, d = greedy.shape
     explore = rng.random((n, d)) < epsilon
-    randoms = np.stack([random_valid(masks[i], rng) for i in range(d)], axis=1)
+    randoms = np.stack([random_valid(masks[:, i], rng) for i in range(d)], axis=1)
     return np.where(explore, randoms, greedy).astype(np.int64)

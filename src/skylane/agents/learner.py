@@ -12,6 +12,10 @@ The three algorithms differ in two switches only:
 - the *evaluation network* of the target: BDDQN and DDQN pick a' with the online net and evaluate it with a
   target net (double Q-learning); BDQN does both with the online net and has no target net (the paper's
   footnote to Eq. 16).
+
+At batch 32 an update costs more in per-operation overhead than in arithmetic, so the branches are held as one
+padded tensor [B, D, width] (no loop over branches) and the parameters as one flat buffer (one zero, clip and
+Adam operation each).
 """
 
 from __future__ import annotations
@@ -38,12 +42,12 @@ __all__ = [
     "masked_argmax",
 ]
 
-Array = Any  # a numpy array or a torch tensor: the layout helpers below use only operations both support
+Array = Any  # a numpy array or a torch tensor (ActionLayout's action conversions accept either)
 
 
 def masked_argmax(q: torch.Tensor, mask: torch.Tensor) -> torch.Tensor:
-    """Greedy sub-action of each row of ``q`` [B, n] among the entries where ``mask`` is True (ties: lowest
-    index).
+    """Greedy sub-action along the last axis of ``q`` [..., n] among the entries where ``mask`` is True (ties:
+    lowest index).
 
     A masked sub-action never wins, however large its value: it is set to -inf before the argmax.
     """
@@ -57,8 +61,8 @@ def dueling_aggregate(
 
     ``mode = "mean"`` subtracts the mean advantage instead (the BDQ paper's recommendation). Either baseline
     runs over the *unmasked* sub-actions only, so an invalid BS's advantage never shifts the valid Q-values.
-    ``value`` [B, 1], ``advantage`` and ``mask`` [B, n] -> Q [B, n] (masked entries are finite but
-    meaningless).
+    ``advantage`` and ``mask`` [..., n] (e.g. [B, D, width], all branches at once), ``value`` broadcastable
+    to them -> Q [..., n] (masked entries are finite but meaningless).
     """
     if mode == "max":
         baseline = advantage.masked_fill(~mask, float("-inf")).amax(dim=-1, keepdim=True)
@@ -70,9 +74,9 @@ def dueling_aggregate(
     return value + advantage - baseline
 
 
-def gather_branches(q: list[torch.Tensor], actions: torch.Tensor) -> torch.Tensor:
-    """Q_d(s, a_d) of each branch d at the sub-action ``actions[:, d]`` -> [B, D]."""
-    return torch.stack([q_d.gather(1, actions[:, d : d + 1]).squeeze(1) for d, q_d in enumerate(q)], dim=1)
+def gather_branches(q: torch.Tensor, actions: torch.Tensor) -> torch.Tensor:
+    """Q_d(s, a_d) of each branch d at its sub-action: ``q`` [B, D, width], ``actions`` [B, D] -> [B, D]."""
+    return q.gather(-1, actions[..., None]).squeeze(-1)
 
 
 def branching_target(
@@ -116,7 +120,10 @@ class ActionLayout:
 
     ``action_dims`` = (5, n_rf), the environment's. Branching (BDQN / BDDQN): two branches, the action itself.
     Joint (DDQN): one branch, joint index a_tran * n_rf + a_tele, valid when both parts are valid.
-    The helpers accept numpy arrays and torch tensors alike (acting uses numpy, learning uses torch).
+
+    Branches of unequal sizes are held as one padded tensor [N, D, width], width = the largest branch; the
+    entries past a branch's size are masked like invalid sub-actions, so every branch is handled by the same
+    few tensor operations (no Python loop over branches).
     """
 
     action_dims: tuple[int, int]
@@ -127,18 +134,26 @@ class ActionLayout:
         n_tran, n_tele = self.action_dims
         return (n_tran * n_tele,) if self.joint else (n_tran, n_tele)
 
-    def branch_masks(self, mask: Array) -> list[Array]:
-        """Env mask [N, n_tran + n_tele] -> one mask [N, n_d] per branch.
+    @property
+    def width(self) -> int:
+        return max(self.branch_sizes)
 
-        A branch with no valid sub-action at all (e.g. a UAV with no candidate BS) is treated as all-valid, so
+    def branch_masks(self, mask: torch.Tensor) -> torch.Tensor:
+        """Env mask bool [N, n_tran + n_tele] -> branch masks bool [N, D, width] (padding False).
+
+        A dimension with no valid sub-action at all (a UAV with no candidate BS) is treated as all-valid, so
         its argmax and dueling baseline stay defined; whatever it picks, the core disconnects that UAV anyway.
         """
         n_tran, n_tele = self.action_dims
-        parts = [mask[:, :n_tran], mask[:, n_tran : n_tran + n_tele]]
-        parts = [m | ~(m.sum(-1) > 0)[:, None] for m in parts]
+        tran, tele = mask[:, :n_tran], mask[:, n_tran : n_tran + n_tele]
+        tran = tran | ~tran.any(dim=1, keepdim=True)
+        tele = tele | ~tele.any(dim=1, keepdim=True)
         if self.joint:
-            return [(parts[0][:, :, None] & parts[1][:, None, :]).reshape(mask.shape[0], n_tran * n_tele)]
-        return parts
+            return (tran[:, :, None] & tele[:, None, :]).reshape(-1, 1, n_tran * n_tele)
+        out = torch.zeros(mask.shape[0], 2, self.width, dtype=torch.bool, device=mask.device)
+        out[:, 0, :n_tran] = tran
+        out[:, 1, :n_tele] = tele
+        return out
 
     def to_branches(self, actions: Array) -> Array:
         """Env actions [N, 2] -> branch sub-actions [N, D]."""
@@ -147,7 +162,7 @@ class ActionLayout:
         return actions
 
     def to_env(self, branch_actions: Array) -> Array:
-        """Branch sub-actions [N, D] -> env actions [N, 2] (a_tran, a_tele)."""
+        """Branch sub-actions [N, D] -> env actions [N, 2] (a_tran, a_tele); numpy or torch."""
         if not self.joint:
             return branch_actions
         n_tele = self.action_dims[1]
@@ -173,10 +188,29 @@ class Batch:
     truncated: torch.Tensor  # bool [B]: time limit; kept for analysis, bootstraps like a flying UAV
 
 
+def _flatten_parameters(module: torch.nn.Module) -> torch.nn.Parameter:
+    """Move all of ``module``'s parameters, and their gradients, into one contiguous buffer each.
+
+    The module's parameters become views of the returned flat parameter, whose ``.grad`` holds theirs (autograd
+    accumulates into an existing ``.grad`` in place). Zeroing, clipping and Adam are then one operation each
+    instead of one per tensor, which matters at the paper's sizes, where an update is dominated by
+    per-operation overhead. The rule is unchanged: Adam is elementwise, and the clip uses the global norm.
+    """
+    params = list(module.parameters())
+    flat = torch.nn.Parameter(torch.cat([p.detach().reshape(-1) for p in params]))
+    flat.grad = torch.zeros_like(flat)
+    offset = 0
+    for p in params:
+        n = p.numel()
+        p.data = flat.data[offset : offset + n].view_as(p)
+        p.grad = flat.grad[offset : offset + n].view_as(p)
+        offset += n
+    return flat
+
+
 def _adam(params: Any, lr: float) -> torch.optim.Adam:
-    """Adam with the fused kernel where this torch has it for the device (one kernel for all parameters
-    instead of a dozen small ops per parameter); the plain implementation otherwise. Same update rule either
-    way."""
+    """Adam with the fused kernel where this torch has it for the device; the plain implementation otherwise.
+    Same update rule either way."""
     params = list(params)
     try:
         return torch.optim.Adam(params, lr=lr, fused=True)
@@ -217,33 +251,31 @@ class Learner:
         self.target: BranchingDuelingNet | None = None
         if agent.algo != "bdqn":
             self.target = copy.deepcopy(self.online).requires_grad_(False)
-        self.optimizer = _adam(self.online.parameters(), agent.lr)
+        self.flat = _flatten_parameters(self.online)
+        # the trunk is registered first, so its parameters open the flat buffer and its gradient is one slice
+        self.trunk_size = sum(p.numel() for p in self.online.trunk.parameters())
+        self.optimizer = _adam([self.flat], agent.lr)
         self.updates = 0
 
-    def q_values(
-        self, net: BranchingDuelingNet, obs: torch.Tensor, masks: list[torch.Tensor]
-    ) -> list[torch.Tensor]:
-        """Masked dueling Q-values of every branch (Eq. 15 per branch)."""
+    def q_values(self, net: BranchingDuelingNet, obs: torch.Tensor, masks: torch.Tensor) -> torch.Tensor:
+        """Masked dueling Q-values [B, D, width] of every branch (Eq. 15 per branch); ``masks`` from
+        :meth:`ActionLayout.branch_masks`."""
         value, advantages = net(obs)
-        mode = self.agent.dueling
-        return [dueling_aggregate(value, a, m, mode) for a, m in zip(advantages, masks, strict=True)]
+        return dueling_aggregate(value, advantages, masks, self.agent.dueling)
 
     @torch.no_grad()
-    def greedy(self, obs: torch.Tensor, mask: torch.Tensor) -> torch.Tensor:
-        """Greedy branch sub-actions [N, D] of the online net for ``obs`` [N, obs_dim], env ``mask`` [N,
-        M]."""
-        masks = self.layout.branch_masks(mask)
-        q = self.q_values(self.online, obs, masks)
-        return torch.stack([masked_argmax(q_d, m) for q_d, m in zip(q, masks, strict=True)], dim=1)
+    def greedy(self, obs: torch.Tensor, masks: torch.Tensor) -> torch.Tensor:
+        """Greedy branch sub-actions [N, D] of the online net for ``obs`` [N, obs_dim] and branch ``masks``
+        (``layout.branch_masks(env_mask)``)."""
+        return masked_argmax(self.q_values(self.online, obs, masks), masks)
 
-    def td_target(self, batch: Batch) -> torch.Tensor:
+    def td_target(self, batch: Batch, next_masks: torch.Tensor | None = None) -> torch.Tensor:
         """Eq. 16 for a batch: a* by the online net, Q^-(s', a*) by the target net (BDQN: the online net)."""
         with torch.no_grad():
-            next_masks = self.layout.branch_masks(batch.next_mask)
+            if next_masks is None:
+                next_masks = self.layout.branch_masks(batch.next_mask)
             next_online = self.q_values(self.online, batch.next_obs, next_masks)
-            next_actions = torch.stack(
-                [masked_argmax(q, m) for q, m in zip(next_online, next_masks, strict=True)], dim=1
-            )
+            next_actions = masked_argmax(next_online, next_masks)
             evaluator = (
                 next_online if self.target is None else self.q_values(self.target, batch.next_obs, next_masks)
             )
@@ -257,20 +289,29 @@ class Learner:
     def loss(self, batch: Batch) -> torch.Tensor:
         """The per-branch TD loss of a batch, averaged over branches (differentiable w.r.t. the online
         net)."""
-        target = self.td_target(batch)
-        q = self.q_values(self.online, batch.obs, self.layout.branch_masks(batch.mask))
+        # one mask computation for s and s' (each tensor op costs microseconds at batch 32)
+        masks = self.layout.branch_masks(torch.cat([batch.mask, batch.next_mask]))
+        n = batch.mask.shape[0]
+        target = self.td_target(batch, masks[n:])
+        q = self.q_values(self.online, batch.obs, masks[:n])
         q_taken = gather_branches(q, self.layout.to_branches(batch.actions))
         return branch_td_loss(q_taken, target, self.agent.loss)
 
     def update(self, batch: Batch) -> torch.Tensor:
-        """One gradient step (Adam, grad-norm clip); a hard target copy every ``agent.target_update`` steps.
+        """One gradient step: backward, trunk gradient / (D + 1) (BDQ paper), grad-norm clip, Adam; a hard target
+        copy every ``agent.target_update`` steps.
 
         Returns the TD loss as a detached 0-d tensor (no host sync per step on a GPU; read it when logging).
         """
         loss = self.loss(batch)
-        self.optimizer.zero_grad(set_to_none=True)
+        grad = self.flat.grad
+        grad.zero_()  # in place: the parameters' .grad are views of this buffer
         loss.backward()
-        torch.nn.utils.clip_grad_norm_(self.online.parameters(), self.agent.grad_clip)
+        # BDQ paper: the gradient entering the trunk from the D + 1 streams is rescaled by 1 / (D + 1).
+        # Backpropagation is linear in that upstream gradient, so scaling the trunk's parameter gradients is
+        # the same thing.
+        grad[: self.trunk_size].mul_(self.online.trunk_grad_scale)
+        torch.nn.utils.clip_grad_norm_([self.flat], self.agent.grad_clip)
         self.optimizer.step()
         self.updates += 1
         if self.target is not None and self.updates % self.agent.target_update == 0:
@@ -294,5 +335,6 @@ class Learner:
             )
         if self.target is not None:
             self.target.load_state_dict(state["target"])
-        self.optimizer.load_state_dict(state["optimizer"])
+        # a copy: torch may keep the given moment tensors, which must not be shared with another learner
+        self.optimizer.load_state_dict(copy.deepcopy(state["optimizer"]))
         self.updates = int(state["updates"])

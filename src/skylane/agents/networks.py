@@ -18,25 +18,7 @@ from collections.abc import Sequence
 import torch
 from torch import nn
 
-__all__ = ["BranchingDuelingNet", "Dense", "scale_gradient"]
-
-
-class _ScaleGradient(torch.autograd.Function):
-    """Identity forward, gradient multiplied by ``scale`` backward."""
-
-    @staticmethod
-    def forward(ctx, x: torch.Tensor, scale: float) -> torch.Tensor:  # type: ignore[override]
-        ctx.scale = scale
-        return x.view_as(x)
-
-    @staticmethod
-    def backward(ctx, grad: torch.Tensor) -> tuple[torch.Tensor, None]:  # type: ignore[override]
-        return grad * ctx.scale, None
-
-
-def scale_gradient(x: torch.Tensor, scale: float) -> torch.Tensor:
-    """``x`` unchanged, but the gradient flowing back through it is multiplied by ``scale``."""
-    return _ScaleGradient.apply(x, scale)
+__all__ = ["BranchingDuelingNet", "Dense"]
 
 
 def _linear_init_(weight: torch.Tensor, bias: torch.Tensor, fan_in: int) -> None:
@@ -117,14 +99,18 @@ class BranchingDuelingNet(nn.Module):
                 r, c = r + n_in, c + n_out
             self.streams_out.weight.mul_(block)
         self.register_buffer("block_mask", block, persistent=False)
-        self._splits = stream_out
+        # advantages padded to the widest branch: column index of each (branch, sub-action) in the output layer;
+        # entries past a branch's size repeat its last column (the learner masks them as invalid)
+        width = max(self.branch_sizes)
+        starts = torch.cumsum(torch.tensor([1, *self.branch_sizes[:-1]]), 0)
+        sizes = torch.tensor(self.branch_sizes)
+        index = starts[:, None] + torch.minimum(torch.arange(width)[None, :], sizes[:, None] - 1)
+        self.register_buffer("advantage_index", index, persistent=False)
 
-    def forward(self, obs: torch.Tensor) -> tuple[torch.Tensor, list[torch.Tensor]]:
-        """``obs`` [B, obs_dim] -> (V [B, 1], [A_d [B, n_d] for each branch d])."""
+    def forward(self, obs: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """``obs`` [B, obs_dim] -> (V [B, 1, 1], A [B, D, width]): A[:, d, :n_d] is branch d's advantages, the
+        rest padding."""
         features = self.trunk(obs)
-        if features.requires_grad:
-            features = scale_gradient(features, self.trunk_grad_scale)
         hidden = torch.relu(self.streams_hidden(features))
         out = torch.addmm(self.streams_out.bias, hidden, self.streams_out.weight * self.block_mask)
-        value, *advantages = torch.split(out, self._splits, dim=1)
-        return value, advantages
+        return out[:, None, :1], out[:, self.advantage_index]

@@ -49,7 +49,7 @@ from skylane.agents.learner import Learner
 from skylane.agents.replay import ReplayBuffer
 from skylane.config import SkylaneConfig, atomic_write_text, save_config
 
-__all__ = ["AGENT_STREAM", "TrainResult", "TrainingRun", "resolve_device", "train"]
+__all__ = ["AGENT_STREAM", "DeviceError", "TrainResult", "TrainingRun", "resolve_device", "train"]
 
 AGENT_STREAM = (
     0x5C1A_A6E7  # SeedSequence entropy word that separates the agent's generators from the env copies'
@@ -66,14 +66,16 @@ LOSS_LOG_EVERY = 100  # gradient steps per losses/td_loss point
 CoreFactory = Callable[[SkylaneConfig, int], Any]
 
 
+class DeviceError(RuntimeError):
+    """A torch device that this machine does not have."""
+
+
 def resolve_device(device: str) -> torch.device:
     """``auto``: CUDA where a GPU is visible, else CPU; ``cuda`` without a GPU is an error."""
     if device == "auto":
         return torch.device("cuda" if torch.cuda.is_available() else "cpu")
     if device == "cuda" and not torch.cuda.is_available():
-        raise RuntimeError(
-            "device 'cuda' was requested but torch sees no CUDA GPU (use --device auto or cpu)"
-        )
+        raise DeviceError("device 'cuda' was requested but torch sees no CUDA GPU (use --device auto or cpu)")
     return torch.device(device)
 
 
@@ -106,6 +108,11 @@ class TrainingRun:
     ):
         self.config = config
         agent = config.agent
+        if agent.prioritized:
+            raise ValueError(
+                "agent.prioritized = true is not available: skylane's replay samples uniformly, the paper's "
+                "setting (prioritised replay was not measured to pay); set it to false"
+            )
         self.device = torch.device(device)
         self.core = (core_factory or _default_core)(config, agent.n_envs)
         self.learner = Learner(agent, self.core.obs_dim, self.core.action_dims, self.device, seed=config.seed)
@@ -134,15 +141,13 @@ class TrainingRun:
     def act(self, epsilon: float) -> np.ndarray:
         """Epsilon-greedy env actions [E, U, 2] for the current observations (one coin per branch per UAV)."""
         n_envs, n_uavs = self.obs.shape[:2]
-        flat_obs = self.obs.reshape(n_envs * n_uavs, -1)
-        flat_mask = self.mask.reshape(n_envs * n_uavs, -1)
-        masks = self.layout.branch_masks(flat_mask)
+        masks = self.layout.branch_masks(torch.from_numpy(self.mask.reshape(n_envs * n_uavs, -1)))
         if epsilon < 1.0:
-            obs_t = torch.from_numpy(flat_obs).to(self.device)
-            greedy = self.learner.greedy(obs_t, torch.from_numpy(flat_mask).to(self.device)).cpu().numpy()
+            obs_t = torch.from_numpy(self.obs.reshape(n_envs * n_uavs, -1)).to(self.device)
+            greedy = self.learner.greedy(obs_t, masks.to(self.device)).cpu().numpy()
         else:  # every branch explores anyway; the coins below are drawn all the same
-            greedy = np.zeros((len(flat_obs), len(masks)), dtype=np.int64)
-        branch_actions = epsilon_greedy(greedy, masks, epsilon, self.rng)
+            greedy = np.zeros(masks.shape[:2], dtype=np.int64)
+        branch_actions = epsilon_greedy(greedy, masks.numpy(), epsilon, self.rng)
         return self.layout.to_env(branch_actions).reshape(n_envs, n_uavs, 2)
 
     def step(self) -> tuple[list[dict[str, Any]], list[torch.Tensor]]:

@@ -130,6 +130,7 @@ def reproduce_command(
     backend: Backend = "local",
     address: Address = None,
     workers: Workers = None,
+    retry_failed: Annotated[bool, typer.Option(help="re-run cells recorded as failed")] = False,
     progress: Annotated[bool, typer.Option(help="show a progress bar over cells")] = True,
 ):
     """Re-run the paper's Fig. 3, 4 and 5 experiments, draw every panel and write OUT/REPORT.md, which says
@@ -151,7 +152,14 @@ def reproduce_command(
     except (RuntimeError, ValueError) as err:
         _fail(str(err))
     try:
-        sweep, report = reproduce(out, budget, executor=executor, progress=progress, command=_command_line())
+        sweep, report = reproduce(
+            out,
+            budget,
+            executor=executor,
+            progress=progress,
+            command=_command_line(),
+            retry_failed=retry_failed,
+        )
     finally:
         executor.close()
     from skylane.experiments.report import evaluate_claims
@@ -161,4 +169,5 @@ def reproduce_command(
         typer.echo(f"claim {claim.number} ({claim.figure}): {claim.verdict:<28} {claim.text}")
     typer.echo(f"report: {report} ({sweep.wall_s:.0f} s sweep, {len(sweep.failed)} failed cells)")
     if sweep.failed:
+        typer.echo(f"failed cells are recorded in {out}/cells/*/failed.json; re-run them with --retry-failed")
         raise typer.Exit(1)

@@ -79,26 +79,39 @@ class LocalExecutor:
         self._pool = self._pool or self._new_pool()
         start = time.perf_counter()
         futures = {self._pool.submit(execute_cell, *job): job[0] for job in jobs}
-        broken = False
+        broken = finished = False
         try:
             for future in cf.as_completed(futures):
                 cell = futures[future]
                 try:
                     yield future.result()
                 except cf.process.BrokenProcessPool:
+                    # a worker died (out of memory, a crash in native code): which cell killed it is unknown, so
+                    # every cell in flight is recorded as failed and can be re-run with --retry-failed
                     broken = True
-                    # a worker died (out of memory, a crash in native code): which cell killed it is unknown,
-                    # so every cell in flight is recorded as failed and can be re-run with --retry-failed
                     yield _lost(cell, start, "the worker process died while this cell was running or queued")
                 except Exception:
                     yield _lost(cell, start, "the cell's result could not be received from its worker")
+            finished = True
         finally:
-            # normal end, an interrupt, or the caller stopped iterating: drop whatever has not started
             for future in futures:
                 future.cancel()
-            if self._pool is not None and (broken or any(not f.done() for f in futures)):
-                self._pool.shutdown(wait=False, cancel_futures=True)
-                self._pool = None
+            if broken or not finished:
+                # interrupted (Ctrl-C, SIGTERM) or the caller stopped iterating: a cell still running could not be
+                # recorded any more, so its worker is stopped now instead of computing for nobody
+                self._terminate()
+
+    def _terminate(self) -> None:
+        pool, self._pool = self._pool, None
+        if pool is None:
+            return
+        # concurrent.futures has no public handle on its worker processes; _processes is the only one
+        processes = list((getattr(pool, "_processes", None) or {}).values())
+        pool.shutdown(wait=False, cancel_futures=True)
+        for process in processes:
+            process.terminate()
+        for process in processes:
+            process.join(timeout=10)
 
     def close(self) -> None:
         if self._pool is not None:

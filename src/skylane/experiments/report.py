@@ -194,7 +194,10 @@ def evaluate_claims(results: Results, n_bs_values: Sequence[int] = (5, 10, 15, 2
             "BDDQN's HO rate converges below 1% after about 1000 episodes",
             "Fig. 3(c)",
             "< 1% after ~1000 of 2000 episodes",
-            "HO rate over the second half of training (IQM over seeds)",
+            "HO rate over the second half of training (IQM over seeds). Training acts epsilon-greedily with an "
+            "independent epsilon per branch (eps_end = 0.05): a random candidate BS in 5% of the slots, most of "
+            "them a handover and the greedy choice one slot later often another, so exploration alone keeps this "
+            "curve at several percent; compare Fig. 4(c), the greedy policy's HO rate",
             tuple(comps),
         )
     )
@@ -334,10 +337,49 @@ def _fmt_s(seconds: float) -> str:
     return f"{seconds:.0f} s ({seconds / 60:.1f} min)" if seconds < 7200 else f"{seconds / 3600:.2f} h"
 
 
+VALUE_METRICS = (
+    ("transport_return", "transport return", 1.0, ""),
+    ("comm_return", "comm return", 1.0, ""),
+    ("ho_rate", "HO rate", 100.0, "%"),
+    ("collision_rate", "collisions / UAV", 1.0, ""),
+    ("outage", "outage", 100.0, "%"),
+)
+
+
+def values_table(results: Results) -> list[str]:
+    """Markdown rows: every (algorithm, v, BSs) evaluated, with the IQM over seeds and 95% CI of each metric."""
+    table = results.eval
+    if not table:
+        return []
+    groups = sorted(
+        {
+            (str(a), float(v), int(n))
+            for a, v, n in zip(table["algo"], table["target_speed"], table["n_bs"], strict=True)
+        }
+    )
+    header = (
+        "| algorithm | v (m/s) | BSs | seeds | " + " | ".join(name for _, name, _, _ in VALUE_METRICS) + " |"
+    )
+    lines = [header, "|---" * (4 + len(VALUE_METRICS)) + "|"]
+    for algo, v, n in groups:
+        cells = []
+        seeds = 0
+        for metric, _, scale, unit in VALUE_METRICS:
+            ci = derived_interval(lambda a: a, [results.eval_values(metric, algo, v, n)])
+            seeds = max(seeds, ci.n)
+            cells.append(ci.format(scale, 3, unit))
+        lines.append(f"| {algo} | {v:g} | {n} | {seeds} | " + " | ".join(cells) + " |")
+    return lines
+
+
 def render_report(
-    claims: Sequence[Claim], meta: dict[str, Any], scenario: dict[str, Any], figures: Sequence[str]
+    claims: Sequence[Claim],
+    meta: dict[str, Any],
+    scenario: dict[str, Any],
+    figures: Sequence[str],
+    values: Sequence[str] = (),
 ) -> str:
-    """The Markdown text of REPORT.md."""
+    """The Markdown text of REPORT.md (``values``: the rows of :func:`values_table`)."""
     budget = meta.get("budget", {})
     lines = [
         "# skylane reproduction of Yan et al. 2023 (Figs. 3-5)",
@@ -376,6 +418,13 @@ def render_report(
         )
     lines += ["", "What each claim measures:", ""]
     lines += [f"{c.number}. {c.measure}." for c in claims]
+    if values:
+        lines += [
+            "",
+            "## Measured values (greedy policies on evaluation episodes; IQM over seeds, 95% CI)",
+            "",
+        ]
+        lines += list(values)
     lines += [
         "",
         "## Verdict rules",
@@ -385,6 +434,11 @@ def render_report(
         "A claim that does not hold is a finding about this simulator and budget, not a bug tuned away.",
         "",
         "## Figures",
+        "",
+        "Learning curves (Figs. 3 and 5(c)): each seed's per-episode metric smoothed by a trailing moving average "
+        f"of {budget.get('smooth_window')} episodes; the line is the IQM across seeds, the band its 95% "
+        "bootstrap interval. Bars (Figs. 4, 5(a), 5(b)): per seed, the mean over its evaluation episodes; the bar "
+        "is the IQM across seeds, the error bar its 95% bootstrap interval, the dots the individual seeds.",
         "",
     ]
     for path in figures:
@@ -440,5 +494,6 @@ def write_report(
     out_dir = Path(out_dir)
     claims = evaluate_claims(results, budget.n_bs_values)
     rel = [str(Path(p).resolve().relative_to(out_dir.resolve())) for p in figures]
-    text = render_report(claims, meta, _scenario(config_dict or SkylaneConfig().to_dict()), rel)
+    scenario = _scenario(config_dict or SkylaneConfig().to_dict())
+    text = render_report(claims, meta, scenario, rel, values_table(results))
     return atomic_write_text(out_dir / "REPORT.md", text)

@@ -247,6 +247,7 @@ def reproduce(
     progress: bool = True,
     command: str | None = None,
     base: SkylaneConfig | None = None,
+    retry_failed: bool = False,
 ) -> tuple[SweepReport, Path]:
     """Run (or resume) the Fig. 3-5 cells under ``out_dir``, then write the figures and ``REPORT.md``."""
     from skylane.experiments.figures import write_figures
@@ -256,7 +257,9 @@ def reproduce(
     start = time.perf_counter()
     out_dir = Path(out_dir)
     cells = reproduce_cells(budget, base)
-    sweep = run_sweep(cells, out_dir, run_cell=run_cell, executor=executor, progress=progress)
+    sweep = run_sweep(
+        cells, out_dir, run_cell=run_cell, executor=executor, retry_failed=retry_failed, progress=progress
+    )
     results = Results.from_dir(out_dir)
     figures = write_figures(results, experiments(budget), out_dir / "figures", budget.smooth_window)
     meta = {

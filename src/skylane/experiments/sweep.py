@@ -10,9 +10,11 @@
 from __future__ import annotations
 
 import os
+import signal
+import threading
 import time
 from collections.abc import Sequence
-from contextlib import nullcontext
+from contextlib import contextmanager, nullcontext
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -62,6 +64,24 @@ def _progress(enabled: bool):
     )
 
 
+def _raise_interrupt(signum, frame) -> None:
+    raise KeyboardInterrupt(f"signal {signum}")
+
+
+@contextmanager
+def _sigterm_as_interrupt():
+    """SIGTERM (``kill``, a batch scheduler's time limit) unwinds like Ctrl-C: finished cells stay recorded and
+    the workers of the cells in flight are stopped."""
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+    previous = signal.signal(signal.SIGTERM, _raise_interrupt)
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGTERM, previous)
+
+
 def run_sweep(
     cells: Sequence[Cell],
     out_dir: str | Path,
@@ -91,11 +111,14 @@ def run_sweep(
     if own:
         executor = make_executor("local", workers=min(len(pending), os.cpu_count() or 1))
     try:
-        with _progress(progress) as bar:
+        with _sigterm_as_interrupt(), _progress(progress) as bar:
             task = None
             if bar is not None:
                 task = bar.add_task("cells", total=len(cells), completed=len(report.skipped), status="")
-            jobs = [(c, str(store.work_dir(c)), run_cell) for c in pending]
+            # longest first (training episodes as the cost): the cells that finish last are the short ones, so the
+            # workers run out of work at nearly the same time
+            order = sorted(pending, key=lambda c: -c.episodes)
+            jobs = [(c, str(store.work_dir(c)), run_cell) for c in order]
             for outcome in executor.run(jobs) if pending else ():
                 cell = by_key[outcome.key]
                 store.write_outcome(cell, outcome)

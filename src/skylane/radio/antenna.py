@@ -93,7 +93,7 @@ def sector_gain_db(
 def bs_gain_db(
     bs_xy: ArrayLike, bs_h: ArrayLike, uav_xyz: ArrayLike, n_elements: int, tilt_rad: float
 ) -> NDArray[np.float64]:
-    """G_ik (paper Eq. 5; TR 38.901 Table 7.3-1) for every UAV-BS pair, shape [..., n_uav, n_bs].
+    """``sector_gain_db`` (paper Eq. 5) on the geometry of every UAV-BS pair, shape [..., n_uav, n_bs].
 
     ``bs_xy`` [..., n_bs, 2], ``bs_h`` scalar or [..., n_bs], ``uav_xyz`` [..., n_uav, 3].
     """

@@ -12,20 +12,27 @@ import numpy as np
 from skylane.radio.link import RadioParams, link_budget, link_budget_reference
 
 
-def _best_seconds(fn, repeats: int) -> float:
-    """Fastest of ``repeats`` runs: the least disturbed by the other processes of a shared machine."""
-    best = np.inf
+def _best_seconds(fn, repeats: int) -> tuple[float, float]:
+    """Fastest wall-clock and fastest thread-CPU time of ``repeats`` runs (the least disturbed ones).
+
+    On a shared machine the wall clock also counts the time this thread waited for a core; its CPU time
+    does not, so the two bracket what one dedicated core would give.
+    """
+    wall = cpu = np.inf
     for _ in range(repeats):
-        start = time.perf_counter()
+        start, start_cpu = time.perf_counter(), time.thread_time()
         fn()
-        best = min(best, time.perf_counter() - start)
-    return best
+        wall = min(wall, time.perf_counter() - start)
+        cpu = min(cpu, time.thread_time() - start_cpu)
+    return wall, cpu
 
 
 def measure_radio(
     n_envs: int = 4096, n_uavs: int = 5, n_bs: int = 15, repeats: int = 5, seed: int = 0
 ) -> dict[str, float]:
     """UAV-BS links per second of ``link_budget`` (numba, one thread) and of its NumPy reference.
+
+    ``radio_links_per_s`` is wall-clock, ``radio_links_per_cpu_s`` per second of this thread's CPU time.
 
     One call computes distances, path loss, gain, received power, SIR and rate of every link of a batch of
     ``n_envs`` random layouts (BSs over the 2000 x 1000 m area, UAVs at 100 m on the highway), default radio.
@@ -46,10 +53,11 @@ def measure_radio(
     params = RadioParams()
     link_budget(params, bs_xy, uav_xyz)  # compile / load the cached kernel outside the timing
     n_links = n_envs * n_uavs * n_bs
-    fast_s = _best_seconds(lambda: link_budget(params, bs_xy, uav_xyz), repeats)
-    ref_s = _best_seconds(lambda: link_budget_reference(params, bs_xy, uav_xyz), max(1, repeats // 2))
+    fast_s, fast_cpu_s = _best_seconds(lambda: link_budget(params, bs_xy, uav_xyz), repeats)
+    ref_s, _ = _best_seconds(lambda: link_budget_reference(params, bs_xy, uav_xyz), max(1, repeats // 2))
     return {
         "radio_links_per_s": n_links / fast_s,
+        "radio_links_per_cpu_s": n_links / fast_cpu_s,
         "radio_links_per_s_numpy": n_links / ref_s,
         "radio_ms_per_batch": 1e3 * fast_s,
         "radio_ms_per_batch_numpy": 1e3 * ref_s,

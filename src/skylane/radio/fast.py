@@ -7,18 +7,20 @@ so the tables live in ``channel.py`` only. Constants are passed in rather than r
 because a cached kernel would keep their old values.
 
 Why it is shaped as it is (measured on one core of the development machine): a libm call costs 10-40 ns
-(atan2 40, log10 16, exp 10), more than the rest of a link, and any call inside a loop stops LLVM from
-vectorising it. So every elementary function here is a short series with exact coefficients after an
-exact range reduction (errors of a few 1e-16), inlined; and the loops run over blocks of (env, UAV) *rows*
-for one BS at a time, so the innermost loop is long (``_BLOCK`` rows) and SIMD-vectorised, instead of
-15 BSs long. Results go to block-local scratch laid out [quantity, BS, row] and are copied out at the end
-of each block. The rate reuses the SIR's logarithm: log2(1 + P/I) = log2(total) - log2(I) with total = P + I.
+(atan2 40, log10 16, exp 10), more than all the arithmetic of a link, and any call inside a loop stops
+LLVM from vectorising it. So every elementary function here is a short series with exact coefficients
+after an exact (Cody-Waite) range reduction, inlined, with errors of a few 1e-16; vectorised they cost
+1.5-3 ns. The loops run over blocks of (env, UAV) *rows* for one BS at a time, so the innermost loop is
+``_BLOCK`` rows long and SIMD-vectorised (a 15-BS inner loop is mostly remainder). Inputs reach that loop
+unit-stride (BS coordinates and draws gathered per block, UAV coordinates as [3, R]), since strided or
+indirect loads either stop the vectoriser or cost 4x; results go to block scratch [quantity, BS, row]
+and are copied to the callers' [row, BS] layout per block. The rate reuses the SIR's logarithm:
+log2(1 + P/I) = log2(total) - log2(I) with total = P + I.
 """
 
 from __future__ import annotations
 
 import math
-import struct
 from decimal import Decimal
 
 import numpy as np
@@ -29,8 +31,10 @@ from numba.extending import intrinsic
 # The per-UAV (height-only) terms the kernel reads, in the order of its ``row_coef`` table: Table B-1's d1
 # (inf where P_LoS = 1) and 1/p1, Table B-2's laws a + b log10 d3D, the shadowing variances (dB^2).
 ROW_COEFFICIENTS = ("d1", "inv_p1", "los_a", "los_b", "nlos_a", "nlos_b", "var_los", "var_nlos")
-_BLOCK = 256  # rows per block: long vector loops, scratch (5 x n_bs x 256 doubles) stays in L2
-_FAST = {"nsz", "arcp", "contract"}  # not reassoc (would undo the Cody-Waite reductions), nnan, ninf (d1 = inf)
+_BLOCK = 256  # rows per block: long vector loops, and the block's scratch (~30 kB per quantity) stays in L2
+# Fast-math without "reassoc" (it would undo the Cody-Waite reductions below) and without "nnan" / "ninf"
+# (d1 is +inf where P_LoS = 1, and NaNs of unselected branches must stay harmless).
+_FAST = {"nsz", "arcp", "contract"}
 
 _TAN_PI_12 = 2.0 - math.sqrt(3.0)
 _SQRT3 = math.sqrt(3.0)
@@ -46,7 +50,7 @@ _LOG_SERIES = np.array([2.0 / (2 * k + 1) for k in range(11)])
 # pi and ln 2 split in a high part with 21 trailing zero bits (so that k c_hi is exact for |k| < 2^21) and
 # the rest, for Cody and Waite's reduction x - k c_hi - k c_lo; the ln 2 pair is fdlibm's.
 _PI_DIGITS = Decimal("3.14159265358979323846264338327950288419716939937510")
-_PI_HI = struct.unpack("<d", struct.pack("<q", struct.unpack("<q", struct.pack("<d", math.pi))[0] & ~((1 << 21) - 1)))[0]
+_PI_HI = float((np.array(math.pi).view(np.int64) & ~np.int64(2**21 - 1)).view(np.float64))
 _PI_LO = float(_PI_DIGITS - Decimal(_PI_HI))
 _LN2_HI = 6.93147180369123816490e-01
 _LN2_LO = 1.90821492927058770002e-10
@@ -107,23 +111,23 @@ def _log(x: float) -> float:
 
 
 @njit(cache=True, inline="always", fastmath=_FAST, error_model="numpy")
-def _atan_unit(t: float) -> float:
-    """atan(t) for t in [0, 1]; atan(t) = pi/6 + atan((sqrt3 t - 1) / (sqrt3 + t)) brings t under tan(pi/12)."""
-    reduce = t > _TAN_PI_12
-    s = (_SQRT3 * t - 1.0) / (_SQRT3 + t) if reduce else t
+def _atan2_first_quadrant(y: float, x: float) -> float:
+    """atan2(y, x) for x, y >= 0 (0 when both are 0).
+
+    With lo = min, hi = max, atan(lo/hi) is in [0, pi/4]; above tan(pi/12) it is pi/6 + atan(s) with
+    s = (sqrt3 lo - hi) / (sqrt3 hi + lo), so the series runs for |s| <= tan(pi/12), after one division.
+    """
+    lo = min(x, y)
+    hi = max(x, y)
+    reduce = lo > _TAN_PI_12 * hi
+    num = _SQRT3 * lo - hi if reduce else lo
+    den = _SQRT3 * hi + lo if reduce else hi
+    s = num / den if den > 0.0 else 0.0
     z = s * s
     acc = _ATAN_SERIES[12]
     for k in range(11, -1, -1):
         acc = acc * z + _ATAN_SERIES[k]
-    return (math.pi / 6.0 if reduce else 0.0) + s * acc
-
-
-@njit(cache=True, inline="always", fastmath=_FAST, error_model="numpy")
-def _atan2_first_quadrant(y: float, x: float) -> float:
-    """atan2(y, x) for x, y >= 0 (0 when both are 0), from atan of min / max."""
-    lo = min(x, y)
-    hi = max(x, y)
-    a = _atan_unit(lo / hi if hi > 0.0 else 0.0)
+    a = (math.pi / 6.0 if reduce else 0.0) + s * acc
     return a if y <= x else 0.5 * math.pi - a
 
 
@@ -209,7 +213,12 @@ def link_budget_kernel(
         block = slice(start, start + n)
         ux, uy, uz = uav_xyz[0, block], uav_xyz[1, block], uav_xyz[2, block]
         d1, inv_p1 = row_coef[0, block], row_coef[1, block]
-        los_a, los_b, nlos_a, nlos_b = row_coef[2, block], row_coef[3, block], row_coef[4, block], row_coef[5, block]
+        los_a, los_b, nlos_a, nlos_b = (
+            row_coef[2, block],
+            row_coef[3, block],
+            row_coef[4, block],
+            row_coef[5, block],
+        )
         var_los, var_nlos = row_coef[6, block], row_coef[7, block]
         for b in range(n_bs):
             # Geometry, antenna (Eqs. 1-5), LoS weight (Table B-1), path loss (Eq. 7 / excess), Eq. 8.
@@ -276,11 +285,14 @@ def link_budget_kernel(
                 log_i = _log(interference if not capped else 1.0)
                 s_mw[b, i] = sir_cap_db if capped else s_rx[b, i] - 10.0 * _INV_LN10 * log_i
                 s_rate[b, i] = rate_at_cap if capped else bandwidth_hz * _INV_LN2 * (log_total[i] - log_i)
-        for i in range(n):
-            row = start + i
-            for b in range(n_bs):
-                d2d_out[row, b] = s_d2[b, i]
-                d3d_out[row, b] = s_d3[b, i]
-                rx_out[row, b] = s_rx[b, i]
-                sir_out[row, b] = s_mw[b, i]
-                rate_out[row, b] = s_rate[b, i]
+        # Back to the callers' [row, BS] layout, one quantity at a time.
+        for out, tmp in (
+            (d2d_out, s_d2),
+            (d3d_out, s_d3),
+            (rx_out, s_rx),
+            (sir_out, s_mw),
+            (rate_out, s_rate),
+        ):
+            for i in range(n):
+                for b in range(n_bs):
+                    out[start + i, b] = tmp[b, i]

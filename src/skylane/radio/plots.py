@@ -154,7 +154,9 @@ def random_bs_layout(seed: int, n_bs: int = N_BS) -> np.ndarray:
     return np.random.default_rng(seed).uniform((0.0, 0.0), AREA_M, size=(n_bs, 2))
 
 
-def best_server_sir_map(params: RadioParams, bs_xy: np.ndarray, altitude_m: float, step_m: float) -> tuple:
+def best_server_sir_map(
+    params: RadioParams, bs_xy: np.ndarray, altitude_m: float, step_m: float
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Best-server SIR [dB] on a grid over the area at one altitude: (x [nx], y [ny], sir [ny, nx])."""
     x = np.arange(0.0, AREA_M[0] + step_m / 2, step_m)
     y = np.arange(0.0, AREA_M[1] + step_m / 2, step_m)
