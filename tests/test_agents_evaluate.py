@@ -17,7 +17,7 @@ from skylane.baselines import make_policy
 from skylane.config import SkylaneConfig, save_config, with_overrides
 
 # the package's `evaluate` is the function; the module (and its EVAL_BATCH) is this
-evaluate_module = importlib.import_module("skylane.agents.evaluate")
+evaluate_module = importlib.import_module("skylane.agents.evaluation")
 SUMMARY = (
     "transport_return",
     "comm_return",

@@ -149,10 +149,3 @@ def test_checkpoints_load_weights_only_and_refuse_code(straight, tmp_path):
     torch.save({"weights": torch.zeros(3)}, foreign)
     with pytest.raises(CheckpointError, match="not a skylane agent checkpoint"):
         load_checkpoint(foreign)
-
-
-def test_prioritised_replay_is_refused_clearly():
-    from skylane.agents.train import TrainingRun
-
-    with pytest.raises(ValueError, match="prioritized"):
-        TrainingRun(small_config(**{"agent.prioritized": True}), 2)

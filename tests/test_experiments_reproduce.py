@@ -49,6 +49,7 @@ def test_reproduce_writes_every_panel_and_the_report(tmp_path):
             assert path.is_file() and path.stat().st_size > 1000, path
     text = report.read_text()
     assert "skylane reproduce --test" in text and "| 7 |" in text and "figures/fig4a.png" in text
+    assert "## Measured values" in text and "| sdb | 10 | 25 | 3 |" in text
     meta = json.loads((tmp_path / "reproduce.json").read_text())
     assert meta["budget"]["episodes"] == 12 and meta["cells"] == len(sweep.ran) and meta["wall_s"] > 0
 

@@ -80,31 +80,20 @@ def bench(
             )
 
 
-def _register_optional_commands() -> None:
-    """Commands of the later layers (agents, env rendering, experiments), added where those modules exist."""
-    try:
-        from skylane.agents.commands import evaluate_command, train_command
-    except ImportError:
-        pass
-    else:
-        app.command("train")(train_command)
-        app.command("evaluate")(evaluate_command)
-    try:
-        from skylane.env.render import render_command
-    except ImportError:
-        pass
-    else:
-        app.command("render")(render_command)
-    try:
-        from skylane.experiments.commands import reproduce_command, sweep_command
-    except ImportError:
-        pass
-    else:
-        app.command("sweep")(sweep_command)
-        app.command("reproduce")(reproduce_command)
+def _register_layer_commands() -> None:
+    """The agents', renderer's and experiments' commands (their modules import the heavy libraries lazily)."""
+    from skylane.agents.commands import evaluate_command, train_command
+    from skylane.env.render import render_command
+    from skylane.experiments.commands import reproduce_command, sweep_command
+
+    app.command("train")(train_command)
+    app.command("evaluate")(evaluate_command)
+    app.command("render")(render_command)
+    app.command("sweep")(sweep_command)
+    app.command("reproduce")(reproduce_command)
 
 
-_register_optional_commands()
+_register_layer_commands()
 
 
 def main() -> None:

@@ -375,7 +375,6 @@ class AgentConfig(_Section):
     loss: str = param("mse", choices=("mse", "huber"), doc="per-branch TD loss")
     branch_rewards: str = param("sum", choices=("sum", "split"), doc="sum: r_tran + r_tele; split: ablation")
     n_envs: int = param(1, lo=1, hi=65536, doc="environment copies used for training")
-    prioritized: bool = param(False, doc="prioritised replay")
     device: str = param("auto", choices=("auto", "cpu", "cuda"), doc="torch device")
 
 
@@ -383,7 +382,7 @@ class AgentConfig(_Section):
 class SkylaneConfig(_Section):
     """The whole scenario + learner configuration; ``SkylaneConfig()`` is SPEC.md's default scenario."""
 
-    seed: int = param(0, lo=0, doc="master seed")
+    seed: int = param(0, lo=0, hi=2**63 - 1, doc="master seed (evaluation seeds live above 2**63)")
     area: AreaConfig = field(default_factory=AreaConfig)
     bs: BaseStationConfig = field(default_factory=BaseStationConfig)
     highway: HighwayConfig = field(default_factory=HighwayConfig)
@@ -483,6 +482,9 @@ def atomic_write_text(path: Path, text: str) -> Path:
     try:
         with os.fdopen(fd, "w") as fh:
             fh.write(text)
+        umask = os.umask(0)
+        os.umask(umask)
+        os.chmod(tmp, 0o666 & ~umask)  # mkstemp's 0600 would make results readable by their owner only
         os.replace(tmp, path)
     except BaseException:
         Path(tmp).unlink(missing_ok=True)

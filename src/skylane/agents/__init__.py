@@ -8,10 +8,31 @@ checkpoints and evaluation.
   training.
 """
 
-from skylane.agents.checkpoint import CheckpointError
-from skylane.agents.evaluate import EvalResult, GreedyPolicy, evaluate, evaluation_seed, load_policy
-from skylane.agents.learner import Learner
-from skylane.agents.train import TrainingRun, TrainResult, train
+import importlib
+from typing import Any
+
+# Resolved on first use (PEP 562), so the CLI's `--help` and `import skylane.agents.commands` don't pay for torch.
+_EXPORTS = {
+    "CheckpointError": "skylane.agents.checkpoint",
+    "EvalResult": "skylane.agents.evaluation",
+    "GreedyPolicy": "skylane.agents.evaluation",
+    "evaluate": "skylane.agents.evaluation",
+    "evaluation_seed": "skylane.agents.evaluation",
+    "load_policy": "skylane.agents.evaluation",
+    "Learner": "skylane.agents.learner",
+    "TrainingRun": "skylane.agents.training",
+    "TrainResult": "skylane.agents.training",
+    "train": "skylane.agents.training",
+}
+
+
+def __getattr__(name: str) -> Any:
+    if name not in _EXPORTS:
+        raise AttributeError(f"module 'skylane.agents' has no attribute {name!r}")
+    value = getattr(importlib.import_module(_EXPORTS[name]), name)
+    globals()[name] = value
+    return value
+
 
 __all__ = [
     "CheckpointError",

@@ -65,7 +65,7 @@ def measure_learner(
         obs_dim = observation_size(SkylaneConfig().observation.vehicles_count, n_rf)
     threads = torch.get_num_threads()
     torch.set_num_threads(1)
-    torch.set_flush_denormal(True)  # as in training (skylane.agents.train)
+    torch.set_flush_denormal(True)  # as in training (skylane.agents.training)
     try:
         learner = Learner(AgentConfig(algo=algo, batch_size=batch_size), obs_dim, (5, n_rf))
         batches = synthetic_batches(16, batch_size, obs_dim, (5, n_rf))

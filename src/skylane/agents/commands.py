@@ -65,7 +65,7 @@ def train_command(
 ) -> None:
     """Train BDQN, BDDQN or DDQN on the aerial highway (the paper's Algorithm 1)."""
     from skylane.agents.checkpoint import CheckpointError
-    from skylane.agents.train import DeviceError, train
+    from skylane.agents.training import DeviceError, train
 
     cfg = _scenario(
         config,
@@ -104,7 +104,7 @@ def evaluate_command(
     if (checkpoint is None) == (policy is None):
         _fail("give exactly one of --checkpoint PATH or --policy NAME")
     from skylane.agents.checkpoint import CheckpointError
-    from skylane.agents.evaluate import evaluate, load_policy
+    from skylane.agents.evaluation import evaluate, load_policy
 
     overrides = {"uavs.target_speed": target_speed, "bs.n_bs": n_bs}
     if checkpoint is not None:

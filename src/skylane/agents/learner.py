@@ -311,7 +311,9 @@ class Learner:
         # Backpropagation is linear in that upstream gradient, so scaling the trunk's parameter gradients is
         # the same thing.
         grad[: self.trunk_size].mul_(self.online.trunk_grad_scale)
-        torch.nn.utils.clip_grad_norm_([self.flat], self.agent.grad_clip)
+        # global-norm clip as torch.nn.utils.clip_grad_norm_ (same coefficient), on the one flat buffer
+        norm = torch.linalg.vector_norm(grad)
+        grad.mul_(torch.clamp(self.agent.grad_clip / (norm + 1e-6), max=1.0))
         self.optimizer.step()
         self.updates += 1
         if self.target is not None and self.updates % self.agent.target_update == 0:

@@ -108,11 +108,6 @@ class TrainingRun:
     ):
         self.config = config
         agent = config.agent
-        if agent.prioritized:
-            raise ValueError(
-                "agent.prioritized = true is not available: skylane's replay samples uniformly, the paper's "
-                "setting (prioritised replay was not measured to pay); set it to false"
-            )
         self.device = torch.device(device)
         self.core = (core_factory or _default_core)(config, agent.n_envs)
         self.learner = Learner(agent, self.core.obs_dim, self.core.action_dims, self.device, seed=config.seed)
