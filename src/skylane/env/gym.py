@@ -30,7 +30,7 @@ from gymnasium.vector.utils import batch_space
 
 from skylane.config import SkylaneConfig
 from skylane.env.core import METRIC_KEYS, AerialHighwayCore, StepResult
-from skylane.env.parallel import resolve_config
+from skylane.env.parallel import RenderedView, resolve_config
 
 __all__ = ["ENV_ID", "AerialHighwayEnv", "AerialHighwayVectorEnv"]
 
@@ -83,7 +83,7 @@ def _uav_info(res: StepResult) -> dict[str, np.ndarray]:
     }
 
 
-class AerialHighwayEnv(gymnasium.Env):
+class AerialHighwayEnv(RenderedView, gymnasium.Env):
     """The centralised single-agent view of one env copy (see the module docstring); no autoreset."""
 
     metadata: ClassVar[dict[str, Any]] = {"render_modes": ["rgb_array"], "render_fps": RENDER_FPS}
@@ -137,24 +137,14 @@ class AerialHighwayEnv(gymnasium.Env):
 
     def render(self) -> np.ndarray | None:
         """The paper's Fig. 1 top view of the current slot as an RGB array (render_mode "rgb_array")."""
-        if self.render_mode is None:
-            gymnasium.logger.warn(
-                "render() without a render_mode: create the env with render_mode='rgb_array'"
-            )
-            return None
-        if self._renderer is None:
-            from skylane.env.render import AerialHighwayRenderer
-
-            self._renderer = AerialHighwayRenderer(self.config)
-        return self._renderer.render(self.core, 0, handover=self._handover)
+        frames = self._frames([self._handover])
+        return None if frames is None else frames[0]
 
     def close(self) -> None:
-        if self._renderer is not None:
-            self._renderer.close()
-            self._renderer = None
+        self._close_renderer()
 
 
-class AerialHighwayVectorEnv(VectorEnv):
+class AerialHighwayVectorEnv(RenderedView, VectorEnv):
     """N env copies of the centralised view in one batched core, with the core's same-step autoreset.
 
     Gymnasium 1.x's ``AutoresetMode.SAME_STEP``: the observation of a copy whose episode ended is already the
@@ -233,23 +223,11 @@ class AerialHighwayVectorEnv(VectorEnv):
 
     def render(self) -> tuple[np.ndarray, ...] | None:
         """One Fig. 1 top view per env copy (render_mode "rgb_array"); prefer a few copies when rendering."""
-        if self.render_mode is None:
-            gymnasium.logger.warn(
-                "render() without a render_mode: create the env with render_mode='rgb_array'"
-            )
-            return None
-        if self._renderer is None:
-            from skylane.env.render import AerialHighwayRenderer
-
-            self._renderer = AerialHighwayRenderer(self.config)
-        return tuple(
-            self._renderer.render(self.core, e, handover=self._handover[e]) for e in range(self.num_envs)
-        )
+        frames = self._frames(list(self._handover))
+        return None if frames is None else tuple(frames)
 
     def close_extras(self, **kwargs: Any) -> None:
-        if self._renderer is not None:
-            self._renderer.close()
-            self._renderer = None
+        self._close_renderer()
 
 
 def _with_masks(info: dict[str, Any], mask: np.ndarray) -> dict[str, Any]:

@@ -14,7 +14,7 @@ This module also holds the config resolution that the Gymnasium views (``skylane
 from __future__ import annotations
 
 import os
-from collections.abc import Mapping
+from collections.abc import Mapping, Sequence
 from typing import Any, ClassVar
 
 import gymnasium
@@ -24,7 +24,7 @@ from pettingzoo import ParallelEnv
 from skylane.config import SkylaneConfig, load_config, with_overrides
 from skylane.env.core import AerialHighwayCore
 
-__all__ = ["AerialHighwayParallelEnv", "resolve_config"]
+__all__ = ["AerialHighwayParallelEnv", "RenderedView", "resolve_config"]
 
 
 def resolve_config(
@@ -49,7 +49,34 @@ def resolve_config(
     return with_overrides(config, {name.replace("__", "."): value for name, value in overrides.items()})
 
 
-class AerialHighwayParallelEnv(ParallelEnv):
+class RenderedView:
+    """What the three views share: the Fig. 1 renderer of their core's env copies, built on first use."""
+
+    render_mode: str | None
+    config: SkylaneConfig
+    core: AerialHighwayCore
+    _renderer: Any = None
+
+    def _frames(self, handovers: Sequence[np.ndarray | None]) -> list[np.ndarray] | None:
+        """One RGB frame per env copy (render_mode "rgb_array"), or None with a warning without a render_mode."""
+        if self.render_mode is None:
+            gymnasium.logger.warn(
+                "render() without a render_mode: create the env with render_mode='rgb_array'"
+            )
+            return None
+        if self._renderer is None:
+            from skylane.env.render import AerialHighwayRenderer
+
+            self._renderer = AerialHighwayRenderer(self.config)
+        return [self._renderer.render(self.core, e, handover=h) for e, h in enumerate(handovers)]
+
+    def _close_renderer(self) -> None:
+        if self._renderer is not None:
+            self._renderer.close()
+            self._renderer = None
+
+
+class AerialHighwayParallelEnv(RenderedView, ParallelEnv):
     """The paper's multi-UAV MDP as a PettingZoo ParallelEnv (see the module docstring).
 
     - ``observation_space(agent)``: Box(obs_low, obs_high) float32 (skylane.env.observation's layout);
@@ -196,18 +223,8 @@ class AerialHighwayParallelEnv(ParallelEnv):
 
     def render(self) -> np.ndarray | None:
         """The paper's Fig. 1 top view of the current slot as an RGB array (render_mode "rgb_array")."""
-        if self.render_mode is None:
-            gymnasium.logger.warn(
-                "render() without a render_mode: create the env with render_mode='rgb_array'"
-            )
-            return None
-        if self._renderer is None:
-            from skylane.env.render import AerialHighwayRenderer
-
-            self._renderer = AerialHighwayRenderer(self.config)
-        return self._renderer.render(self.core, 0, handover=self._handover)
+        frames = self._frames([self._handover])
+        return None if frames is None else frames[0]
 
     def close(self) -> None:
-        if self._renderer is not None:
-            self._renderer.close()
-            self._renderer = None
+        self._close_renderer()
