@@ -29,6 +29,7 @@ from skylane.traffic.controllers import steering_control
 from skylane.traffic.idm import desired_gap, free_road_acceleration, idm_acceleration, neighbour_vehicles
 from skylane.traffic.kinematics import wrap_to_pi
 from skylane.traffic.meta_actions import speed_to_index
+from skylane.traffic.spawn import spawn_envs
 
 P = TrafficParams()  # lane k centre at y = 492 + 4 k, target speeds 5, 10, 15, 20
 
@@ -424,6 +425,37 @@ def test_spawn_env_spacing_and_reproducibility() -> None:
     assert np.all((mixed["delta"][bg] >= 3.5) & (mixed["delta"][bg] <= 4.5))
     st = TrafficState.empty(1, 10)
     st.write_env(0, mixed, P)  # would raise on overlaps
+
+
+def test_batched_spawn_and_write_replay_the_one_copy_path() -> None:
+    # copy b of a batch draws from its own generator only: it equals spawn_env / write_env on that generator
+    batch = spawn_envs(P, [np.random.default_rng(s) for s in (4, 5, 6)], 3, 4)
+    envs = np.array([2, 0, 3])
+    together = TrafficState.empty(4, 8)
+    together.write_envs(envs, batch, P)
+    alone = TrafficState.empty(4, 8)
+    for b, seed in enumerate((4, 5, 6)):
+        one = spawn_env(P, np.random.default_rng(seed), 3, 4)
+        for key in one:
+            np.testing.assert_array_equal(batch[key][b], one[key])
+        alone.write_env(int(envs[b]), one, P)
+    for got, want in ((together.f, alone.f), (together.i, alone.i), (together.b, alone.b)):
+        np.testing.assert_array_equal(got, want)
+    assert not together.active[1].any()  # copy 1 was not in envs: left untouched (empty)
+    assert together.speed_index[2, :3].tolist() == [1, 1, 1]  # 10 m/s is set-point 1 of 5, 10, 15, 20
+
+
+def test_write_envs_checks_every_copy_before_writing() -> None:
+    st = TrafficState.empty(3, 2)
+    x = np.array([[0.0, 20.0], [0.0, 4.9]])  # copy 2's bodies overlap: 4.9 m < 5 m apart in lane 2
+    with pytest.raises(ValueError, match="env copy 2: vehicles 0 and 1 overlap"):
+        st.write_envs([0, 2], {"x": x, "y": 500.0, "speed": [1.0, 1.0]}, P)
+    assert not st.active.any()  # nothing written, not even the valid copy 0
+    with pytest.raises(ValueError, match=r"env copy 1, vehicle 1: speed = -2\.0"):
+        apart = np.array([[0.0, 20.0], [0.0, 10.0]])
+        st.write_envs([0, 1], {"x": apart, "y": 500.0, "speed": [[1.0, 1.0], [1.0, -2.0]]}, P)
+    with pytest.raises(ValueError, match="outside"):
+        st.write_envs([3], {"x": x[:1], "y": 500.0, "speed": 1.0}, P)
 
 
 def test_spawn_env_refuses_an_impossible_layout() -> None:

@@ -41,7 +41,7 @@ from skylane.traffic import (
     TrafficState,
     altitude_m,
     apply_meta_actions,
-    spawn_env,
+    spawn_envs,
     step_slot,
 )
 
@@ -207,20 +207,23 @@ class AerialHighwayCore:
 
     def _reset_envs(self, envs: np.ndarray) -> None:
         uav = self.config.uavs
-        for e in envs:
-            rng = self.rngs[e]
-            self.bs_xy[e] = (
-                self._fixed_layout if self._fixed_layout is not None else _draw_layout(rng, self.config)
-            )
-            arrays = spawn_env(
-                self.traffic_params,
-                rng,
-                self.n_uavs,
-                uav.n_background,
-                x_range=uav.spawn_x_m,
-                speed=uav.target_speed,
-            )
-            self.traffic.write_env(e, arrays, self.traffic_params)
+        rngs = [self.rngs[e] for e in envs]
+        # each copy has its own generator, so drawing every layout before every spawn keeps each stream's
+        # order (layout, then vehicles) while the spawn and its checks run batched
+        if self._fixed_layout is not None:
+            self.bs_xy[envs] = self._fixed_layout
+        else:
+            for e, rng in zip(envs, rngs):
+                self.bs_xy[e] = _draw_layout(rng, self.config)
+        arrays = spawn_envs(
+            self.traffic_params,
+            rngs,
+            self.n_uavs,
+            uav.n_background,
+            x_range=uav.spawn_x_m,
+            speed=uav.target_speed,
+        )
+        self.traffic.write_envs(envs, arrays, self.traffic_params)
         self.serving[envs] = NO_BS
         self.alive[envs] = True
         self.slot[envs] = 0

@@ -21,7 +21,7 @@ from .engine import step_slot, step_substeps
 from .meta_actions import FASTER, IDLE, LANE_LEFT, LANE_RIGHT, NO_ACTION, SLOWER, apply_meta_actions
 from .params import TrafficParams
 from .reference import reference_rollout, reference_trace
-from .spawn import spawn_env
+from .spawn import spawn_env, spawn_envs
 from .state import TrafficState, altitude_m, velocities
 
 __all__ = [
@@ -38,6 +38,7 @@ __all__ = [
     "reference_rollout",
     "reference_trace",
     "spawn_env",
+    "spawn_envs",
     "step_slot",
     "step_substeps",
     "velocities",

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 
 import numpy as np
 
@@ -29,6 +30,29 @@ def spawn_env(
 ) -> dict[str, np.ndarray]:
     """Random initial vehicles of one environment copy, as 1-D arrays for :meth:`TrafficState.write_env`.
 
+    The one-copy case of :func:`spawn_envs` (same draws, same arrays).
+    """
+    batch = spawn_envs(
+        params, [rng], n_controlled, n_background, x_range, speed, ego_spacing, vehicles_density,
+        background_speed_range,
+    )  # fmt: skip
+    return {key: value[0] for key, value in batch.items()}
+
+
+def spawn_envs(
+    params: TrafficParams,
+    rngs: Sequence[np.random.Generator],
+    n_controlled: int,
+    n_background: int,
+    x_range: tuple[float, float] = (300.0, 500.0),
+    speed: float = 10.0,
+    ego_spacing: float = 2.0,
+    vehicles_density: float = 1.0,
+    background_speed_range: tuple[float, float] | None = None,
+) -> dict[str, np.ndarray]:
+    """Random initial vehicles of ``len(rngs)`` environment copies, as [copies, n] arrays for
+    :meth:`TrafficState.write_envs`; copy ``b`` draws from ``rngs[b]`` only.
+
     Follows ``HighwayEnv._create_vehicles``: each controlled UAV is followed (ahead, in x) by its share of the
     background UAVs (``near_split``); every vehicle takes a uniformly random lane and sits ahead of the
     previous one by ``spacing * (12 + v) * exp(-5/40 * lanes_count) * U(0.9, 1.1)`` (``create_random``;
@@ -40,7 +64,9 @@ def spawn_env(
     start at ``U(background_speed_range)`` (default ``[0.7, 0.8] * speed_limit``, highway-env's random speed),
     track that speed with IDM and get a randomised exponent ``DELTA ~ U(DELTA_RANGE)``
     (``randomize_behavior``). Vehicle order: the controlled UAVs first, then the background ones.
-    Raises ValueError when the vehicles cannot be placed without overlapping.
+    Only the random draws run per copy (in highway-env's order, which fixes each generator's stream); the
+    rest is vectorised over copies. Raises ValueError when the vehicles of a copy cannot be placed without
+    overlapping.
     """
     if n_controlled < 0 or n_background < 0 or n_controlled + n_background < 1:
         raise ValueError(
@@ -67,62 +93,81 @@ def spawn_env(
     else:
         sequence = [False] * n_background
     lane_density = math.exp(-5 / 40 * params.lanes_count)
+    # the gap factor of a controlled UAV is a constant: computed once, with the same float operations
+    ego_offset = ego_spacing * (12 + 1.0 * float(speed)) * lane_density
+    background_spacing = 1 / vehicles_density
+    lanes_count = params.lanes_count
+    delta_lo, delta_hi = params.DELTA_RANGE
 
-    n = len(sequence)
-    xs = np.empty(n)
-    lanes = np.empty(n, np.int64)
-    speeds = np.empty(n)
-    deltas = np.full(n, params.DELTA)
-    for k, is_controlled in enumerate(sequence):
-        lanes[k] = rng.integers(params.lanes_count)
-        if is_controlled:
-            speeds[k] = speed
-            spacing = ego_spacing
-        else:
-            speeds[k] = rng.uniform(bg_lo, bg_hi)
-            spacing = 1 / vehicles_density
-        offset = spacing * (12 + 1.0 * speeds[k]) * lane_density
-        xs[k] = x_lo if k == 0 else xs[k - 1] + offset * rng.uniform(0.9, 1.1)
-        if not is_controlled:
-            deltas[k] = rng.uniform(*params.DELTA_RANGE)
-    span = xs[-1] - xs[0]
-    if span > x_hi - x_lo:
-        xs = x_lo + (xs - x_lo) * ((x_hi - x_lo) / span)
+    n_copies, n = len(rngs), len(sequence)
+    xs = np.empty((n_copies, n))
+    lanes = np.empty((n_copies, n), np.int64)
+    speeds = np.empty((n_copies, n))
+    deltas = np.full((n_copies, n), params.DELTA)
+    for c, rng in enumerate(rngs):
+        # Python floats in the draw loop: each copy's stream and arithmetic are those of highway-env's loop
+        row_x, row_lane, row_v, row_delta = xs[c], lanes[c], speeds[c], deltas[c]
+        x_prev = x_lo
+        for k, is_controlled in enumerate(sequence):
+            row_lane[k] = rng.integers(lanes_count)
+            if is_controlled:
+                v = speed
+                offset = ego_offset
+            else:
+                v = rng.uniform(bg_lo, bg_hi)
+                offset = background_spacing * (12 + 1.0 * v) * lane_density
+            row_v[k] = v
+            if k:
+                x_prev = x_prev + offset * rng.uniform(0.9, 1.1)
+            row_x[k] = x_prev
+            if not is_controlled:
+                row_delta[k] = rng.uniform(delta_lo, delta_hi)
 
-    # overlap check along each lane (all headings are 0 at spawn, so bodies overlap iff |dx| < length)
-    for lane in range(params.lanes_count):
-        in_lane = np.sort(xs[lanes == lane])
-        if in_lane.size > 1 and np.min(np.diff(in_lane)) < params.vehicle_length:
-            raise ValueError(
-                f"cannot place {n_controlled} controlled + {n_background} background UAVs in "
-                f"x_range = {x_range} on {params.lanes_count} lanes without overlapping "
-                f"{params.vehicle_length} m bodies; widen x_range or use fewer vehicles"
-            )
+    span = xs[:, -1:] - xs[:, :1]
+    long = span[:, 0] > x_hi - x_lo
+    if np.any(long):
+        xs[long] = x_lo + (xs[long] - x_lo) * ((x_hi - x_lo) / span[long])
+
+    # overlap check along each lane (all headings are 0 at spawn, so bodies overlap iff |dx| < length):
+    # sorted by (lane, x), a copy overlaps iff two neighbours in the same lane are closer than a body length
+    by_lane = np.lexsort((xs, lanes), axis=-1)
+    sorted_x = np.take_along_axis(xs, by_lane, axis=1)
+    sorted_lane = np.take_along_axis(lanes, by_lane, axis=1)
+    too_close = (sorted_lane[:, 1:] == sorted_lane[:, :-1]) & (
+        np.diff(sorted_x, axis=1) < params.vehicle_length
+    )
+    if np.any(too_close):
+        raise ValueError(
+            f"cannot place {n_controlled} controlled + {n_background} background UAVs in "
+            f"x_range = {x_range} on {params.lanes_count} lanes without overlapping "
+            f"{params.vehicle_length} m bodies; widen x_range or use fewer vehicles"
+        )
 
     order = np.array([k for k, c in enumerate(sequence) if c] + [k for k, c in enumerate(sequence) if not c])
-    controlled = np.array(sequence, dtype=bool)[order]
-    x = xs[order]
-    lane = lanes[order]
+    controlled = np.broadcast_to(np.array(sequence, dtype=bool)[order], (n_copies, n)).copy()
+    x = xs[:, order]
+    lane = lanes[:, order]
     y = params.lane0_y + lane * params.lane_width
-    v = speeds[order]
-    speed_index = np.zeros(n, np.int64)
+    v = speeds[:, order]
+    speed_index = np.zeros((n_copies, n), np.int64)
     target_speed = v.copy()
-    for k in np.flatnonzero(controlled):
-        speed_index[k] = speed_to_index(v[k], params._target_speeds)
-        target_speed[k] = params._target_speeds[speed_index[k]]
+    if n_controlled:  # every controlled UAV starts at ``speed``: one set-point for all (MDPVehicle)
+        index = speed_to_index(float(speed), params._target_speeds)
+        speed_index[controlled] = index
+        target_speed[controlled] = params._target_speeds[index]
     return {
         "x": x,
         "y": y,
-        "heading": np.zeros(n),
+        "heading": np.zeros((n_copies, n)),
         "speed": v,
         "lane": lane,
         "target_lane": lane.copy(),
         "target_speed": target_speed,
         "speed_index": speed_index,
         "timer": ((x + y) * np.pi) % params.LANE_CHANGE_DELAY,
-        "delta": deltas[order],
+        "delta": deltas[:, order],
         "controlled": controlled,
-        "autopilot": np.zeros(n, bool),
-        "active": np.ones(n, bool),
-        "crashed": np.zeros(n, bool),
+        "autopilot": np.zeros((n_copies, n), bool),
+        "active": np.ones((n_copies, n), bool),
+        "crashed": np.zeros((n_copies, n), bool),
     }

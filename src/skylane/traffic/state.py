@@ -2,11 +2,12 @@
 
 from __future__ import annotations
 
-from collections.abc import Mapping
+from collections.abc import Mapping, Sequence
 
 import numpy as np
 
 from .collisions import are_polygons_intersecting, vehicle_polygon
+from .jit import kernel
 from .kinematics import closest_lane
 from .layout import (
     B_ACTIVE,
@@ -139,17 +140,41 @@ class TrafficState:
     def write_env(self, e: int, arrays: Mapping[str, np.ndarray], params: TrafficParams) -> None:
         """(Re)initialise environment copy ``e`` from 1-D arrays over its first n vehicles (n <= n_vehicles).
 
-        Required keys: ``x``, ``y``, ``speed``. Optional, with defaults: ``heading`` (0); ``target_speed``
-        (the speed, snapped to the set-point grid for controlled UAVs as ``MDPVehicle`` does);
-        ``target_lane`` (the current lane); ``timer`` (highway-env's ``(x + y) pi mod LANE_CHANGE_DELAY``);
-        ``delta`` (params.DELTA); ``controlled`` / ``autopilot`` / ``crashed`` (False); ``active`` (True).
-        ``lane`` is derived from the pose (highway-env's closest lane) and, if given, must agree with it.
-        Remaining slots become inactive; low-level commands and pending impacts are cleared. Raises
-        ValueError on an out-of-range lane, a negative or non-finite speed, or overlapping active vehicles.
+        The one-copy case of :meth:`write_envs` (same keys, defaults and checks).
         """
-        n_envs, n_vehicles = self.shape
+        n_envs = self.shape[0]
         if not 0 <= e < n_envs:
             raise ValueError(f"environment index e = {e} outside [0, {n_envs})")
+        if "x" in arrays:
+            x = np.asarray(arrays["x"], dtype=np.float64)
+            if x.ndim != 1:
+                raise ValueError(f"x must be 1-D with 1..{self.shape[1]} vehicles, got shape {x.shape}")
+            # the other keys broadcast over the copies, so only x needs the copy axis
+            arrays = {**arrays, "x": x[None]}
+        self.write_envs(np.array([e]), arrays, params)
+
+    def write_envs(
+        self, envs: np.ndarray | Sequence[int], arrays: Mapping[str, np.ndarray], params: TrafficParams
+    ) -> None:
+        """(Re)initialise environment copies ``envs`` from [len(envs), n] arrays over their first n vehicles.
+
+        Required keys: ``x`` (shape [len(envs), n], n <= n_vehicles), ``y``, ``speed``; every other value may
+        also be a scalar or a length-n row shared by all copies. Optional, with defaults: ``heading`` (0);
+        ``target_speed`` (the speed, snapped to the set-point grid for controlled UAVs as ``MDPVehicle``
+        does); ``target_lane`` (the current lane); ``timer`` (highway-env's ``(x + y) pi mod
+        LANE_CHANGE_DELAY``); ``delta`` (params.DELTA); ``controlled`` / ``autopilot`` / ``crashed`` (False);
+        ``active`` (True). ``lane`` is derived from the pose (highway-env's closest lane) and, if given, must
+        agree with it. Remaining slots become inactive; low-level commands and pending impacts are cleared.
+        Every copy is checked before any is written: raises ValueError on an out-of-range lane, a negative or
+        non-finite speed, or overlapping active vehicles (naming the first such copy and vehicle).
+        """
+        n_envs, n_vehicles = self.shape
+        envs = np.asarray(envs, dtype=np.int64)
+        if envs.ndim != 1 or envs.size == 0:
+            raise ValueError(f"envs must be a non-empty 1-D sequence of copy indices, got shape {envs.shape}")
+        out_of_range = np.flatnonzero((envs < 0) | (envs >= n_envs))
+        if out_of_range.size:
+            raise ValueError(f"environment index e = {envs[out_of_range[0]]} outside [0, {n_envs})")
         for key in ("x", "y", "speed"):
             if key not in arrays:
                 raise ValueError(f"write_env needs key {key!r}")
@@ -158,16 +183,25 @@ class TrafficState:
         if unknown:
             raise ValueError(f"write_env got unknown keys {sorted(unknown)}; known: {sorted(known)}")
         x = np.asarray(arrays["x"], dtype=np.float64)
-        n = x.shape[0]
-        if x.ndim != 1 or not 1 <= n <= n_vehicles:
-            raise ValueError(f"x must be 1-D with 1..{n_vehicles} vehicles, got shape {x.shape}")
+        shape = (envs.size, x.shape[-1] if x.ndim else 0)
+        if x.shape != shape or not 1 <= shape[1] <= n_vehicles:
+            raise ValueError(f"x must have shape ({envs.size}, 1..{n_vehicles}), got shape {x.shape}")
 
         def get(key: str, default: object, dtype: type) -> np.ndarray:
             value = np.asarray(arrays.get(key, default), dtype=dtype)
-            value = np.broadcast_to(value, (n,)) if value.ndim == 0 else value
-            if value.shape != (n,):
-                raise ValueError(f"{key} has shape {value.shape}; expected ({n},) like x")
+            if value.ndim == 0 or value.shape == shape[1:]:
+                return np.broadcast_to(value, shape)
+            if value.shape != shape:
+                raise ValueError(f"{key} has shape {value.shape}; expected {shape} or {shape[1:]} like x")
             return value
+
+        def first(bad: np.ndarray) -> tuple[int, int]:
+            b, k = np.unravel_index(int(np.flatnonzero(bad)[0]), shape)
+            return int(b), int(k)
+
+        def for_kernel(value: np.ndarray) -> np.ndarray:
+            # one compiled specialisation: C-contiguous, writable (broadcast views are neither)
+            return np.require(value, requirements=["C", "W"])
 
         y = get("y", 0.0, np.float64)
         speed = get("speed", 0.0, np.float64)
@@ -175,91 +209,145 @@ class TrafficState:
         controlled = get("controlled", False, np.bool_)
         for name, values in (("x", x), ("y", y), ("heading", heading)):
             if not np.all(np.isfinite(values)):
-                raise ValueError(f"{name} must be finite, got {values}")
-        if not np.all(np.isfinite(speed)) or np.any(speed < 0):
-            bad = int(np.flatnonzero(~(speed >= 0) | ~np.isfinite(speed))[0])
-            raise ValueError(f"vehicle {bad}: speed = {speed[bad]!r} must be finite and >= 0 m/s")
-        p = params._packed
-        lane = np.array(
-            [closest_lane(x[k], y[k], heading[k], -1, p, params.lanes_count) for k in range(n)], np.int64
-        )
-        if "lane" in arrays:
-            given = get("lane", 0, np.int64)
-            self._check_lanes("lane", given, params)
-            if np.any(given != lane):
-                k = int(np.flatnonzero(given != lane)[0])
+                b, k = first(~np.isfinite(values))
                 raise ValueError(
-                    f"vehicle {k}: lane = {given[k]} but its position y = {y[k]} lies in lane {lane[k]}"
+                    f"env copy {envs[b]}, vehicle {k}: {name} = {float(values[b, k])!r} must be finite"
                 )
-        target_lane = get("target_lane", lane, np.int64)
-        self._check_lanes("target_lane", target_lane, params)
+        bad_speed = ~(speed >= 0) | ~np.isfinite(speed)
+        if np.any(bad_speed):
+            b, k = first(bad_speed)
+            raise ValueError(
+                f"env copy {envs[b]}, vehicle {k}: speed = {float(speed[b, k])!r} must be finite and >= 0 m/s"
+            )
+        lane = np.empty(shape, np.int64)
         target_speed = np.array(get("target_speed", speed, np.float64))
         if not np.all(np.isfinite(target_speed)):
             raise ValueError(f"target_speed must be finite, got {target_speed}")
-        speed_index = np.zeros(n, np.int64)
-        for k in np.flatnonzero(controlled):
-            speed_index[k] = speed_to_index(target_speed[k], params._target_speeds)
-            target_speed[k] = params._target_speeds[speed_index[k]]
+        speed_index = np.zeros(shape, np.int64)
+        kx, ky, kheading = for_kernel(x), for_kernel(y), for_kernel(heading)
+        _derive_lanes_and_set_points(
+            kx, ky, kheading, for_kernel(controlled), target_speed, params._packed, params.lanes_count,
+            params._target_speeds, lane, speed_index,
+        )  # fmt: skip
+        if "lane" in arrays:
+            given = get("lane", 0, np.int64)
+            self._check_lanes("lane", given, envs, params)
+            if np.any(given != lane):
+                b, k = np.unravel_index(int(np.flatnonzero(given != lane)[0]), shape)
+                raise ValueError(
+                    f"env copy {envs[b]}, vehicle {k}: lane = {given[b, k]} but its position y = {y[b, k]} "
+                    f"lies in lane {lane[b, k]}"
+                )
+        target_lane = get("target_lane", lane, np.int64)
+        self._check_lanes("target_lane", target_lane, envs, params)
         if "speed_index" in arrays:
             speed_index = get("speed_index", 0, np.int64)
         default_timer = ((x + y) * np.pi) % params.LANE_CHANGE_DELAY
         timer = get("timer", default_timer, np.float64)
         active = get("active", True, np.bool_)
-        self._check_overlaps(x, y, heading, active, params)
-
-        self.f[e] = 0.0
-        self.i[e] = 0
-        self.b[e] = False
-        self.f[e, F_DELTA] = params.DELTA
-        self.f[e, F_X, :n] = x
-        self.f[e, F_Y, :n] = y
-        self.f[e, F_HEADING, :n] = heading
-        self.f[e, F_SPEED, :n] = speed
-        self.f[e, F_TARGET_SPEED, :n] = target_speed
-        self.f[e, F_TIMER, :n] = timer
-        self.f[e, F_DELTA, :n] = get("delta", params.DELTA, np.float64)
-        self.f[e, F_SIN_BETA, :n] = get("sin_beta", 0.0, np.float64)
-        self.f[e, F_ACCELERATION, :n] = get("acceleration", 0.0, np.float64)
-        self.f[e, F_IMPACT_X, :n] = get("impact_x", 0.0, np.float64)
-        self.f[e, F_IMPACT_Y, :n] = get("impact_y", 0.0, np.float64)
-        self.i[e, I_LANE, :n] = lane
-        self.i[e, I_TARGET_LANE, :n] = target_lane
-        self.i[e, I_SPEED_INDEX, :n] = speed_index
-        self.b[e, B_CRASHED, :n] = get("crashed", False, np.bool_)
-        self.b[e, B_CONTROLLED, :n] = controlled
-        self.b[e, B_AUTOPILOT, :n] = get("autopilot", False, np.bool_)
-        self.b[e, B_ACTIVE, :n] = active
-        self.b[e, B_HAS_IMPACT, :n] = get("has_impact", False, np.bool_)
-
-    @staticmethod
-    def _check_lanes(name: str, lanes: np.ndarray, params: TrafficParams) -> None:
-        bad = np.flatnonzero((lanes < 0) | (lanes >= params.lanes_count))
-        if bad.size:
-            k = int(bad[0])
-            raise ValueError(f"vehicle {k}: {name} = {lanes[k]} outside [0, {params.lanes_count - 1}]")
-
-    @staticmethod
-    def _check_overlaps(
-        x: np.ndarray, y: np.ndarray, heading: np.ndarray, active: np.ndarray, params: TrafficParams
-    ) -> None:
-        """Refuse initial bodies that already intersect (highway-env's static SAT test)."""
         length, width = params.vehicle_length, params.vehicle_width
-        diagonal = np.hypot(length, width)
-        poly_a = np.empty((5, 2))
-        poly_b = np.empty((5, 2))
-        idx = np.flatnonzero(active)
-        for ai, j in enumerate(idx):
-            for k in idx[ai + 1 :]:
-                if np.hypot(x[k] - x[j], y[k] - y[j]) > diagonal:
+        pair = _first_overlap(
+            kx, ky, kheading, for_kernel(active), length, width, np.empty((5, 2)), np.empty((5, 2)),
+        )  # fmt: skip
+        if pair >= 0:
+            b, j, k = np.unravel_index(pair, (shape[0], shape[1], shape[1]))
+            raise ValueError(
+                f"env copy {envs[b]}: vehicles {j} and {k} overlap at start: ({x[b, j]:.3f}, {y[b, j]:.3f}) "
+                f"and ({x[b, k]:.3f}, {y[b, k]:.3f}) with {length} m x {width} m bodies"
+            )
+
+        n = shape[1]
+        f = np.zeros((shape[0], N_FLOAT, n_vehicles))
+        i = np.zeros((shape[0], N_INT, n_vehicles), np.int64)
+        b = np.zeros((shape[0], N_BOOL, n_vehicles), bool)
+        f[:, F_DELTA] = params.DELTA
+        f[:, F_X, :n] = x
+        f[:, F_Y, :n] = y
+        f[:, F_HEADING, :n] = heading
+        f[:, F_SPEED, :n] = speed
+        f[:, F_TARGET_SPEED, :n] = target_speed
+        f[:, F_TIMER, :n] = timer
+        f[:, F_DELTA, :n] = get("delta", params.DELTA, np.float64)
+        f[:, F_SIN_BETA, :n] = get("sin_beta", 0.0, np.float64)
+        f[:, F_ACCELERATION, :n] = get("acceleration", 0.0, np.float64)
+        f[:, F_IMPACT_X, :n] = get("impact_x", 0.0, np.float64)
+        f[:, F_IMPACT_Y, :n] = get("impact_y", 0.0, np.float64)
+        i[:, I_LANE, :n] = lane
+        i[:, I_TARGET_LANE, :n] = target_lane
+        i[:, I_SPEED_INDEX, :n] = speed_index
+        b[:, B_CRASHED, :n] = get("crashed", False, np.bool_)
+        b[:, B_CONTROLLED, :n] = controlled
+        b[:, B_AUTOPILOT, :n] = get("autopilot", False, np.bool_)
+        b[:, B_ACTIVE, :n] = active
+        b[:, B_HAS_IMPACT, :n] = get("has_impact", False, np.bool_)
+        self.f[envs], self.i[envs], self.b[envs] = f, i, b
+
+    @staticmethod
+    def _check_lanes(name: str, lanes: np.ndarray, envs: np.ndarray, params: TrafficParams) -> None:
+        bad = (lanes < 0) | (lanes >= params.lanes_count)
+        if np.any(bad):
+            b, k = np.unravel_index(int(np.flatnonzero(bad)[0]), lanes.shape)
+            raise ValueError(
+                f"env copy {envs[b]}, vehicle {k}: {name} = {lanes[b, k]} "
+                f"outside [0, {params.lanes_count - 1}]"
+            )
+
+
+@kernel
+def _derive_lanes_and_set_points(
+    x: np.ndarray,
+    y: np.ndarray,
+    heading: np.ndarray,
+    controlled: np.ndarray,
+    target_speed: np.ndarray,
+    p: np.ndarray,
+    lanes_count: int,
+    target_speeds: np.ndarray,
+    lane: np.ndarray,
+    speed_index: np.ndarray,
+) -> None:
+    """Closest lane of every pose into ``lane``; controlled UAVs' ``target_speed`` snapped to the set-point
+    grid in place, with its index into ``speed_index`` (``MDPVehicle``'s constructor)."""
+    for b in range(x.shape[0]):
+        for k in range(x.shape[1]):
+            lane[b, k] = closest_lane(x[b, k], y[b, k], heading[b, k], -1, p, lanes_count)
+            if controlled[b, k]:
+                index = speed_to_index(target_speed[b, k], target_speeds)
+                speed_index[b, k] = index
+                target_speed[b, k] = target_speeds[index]
+
+
+@kernel
+def _first_overlap(
+    x: np.ndarray,
+    y: np.ndarray,
+    heading: np.ndarray,
+    active: np.ndarray,
+    length: float,
+    width: float,
+    poly_a: np.ndarray,
+    poly_b: np.ndarray,
+) -> int:
+    """Refuse initial bodies that already intersect (highway-env's static SAT test): the flat index
+    ``(copy * n + j) * n + k`` of the first intersecting active pair j < k, or -1."""
+    n = x.shape[1]
+    diagonal = np.hypot(length, width)
+    for b in range(x.shape[0]):
+        for j in range(n):
+            if not active[b, j]:
+                continue
+            for k in range(j + 1, n):
+                if not active[b, k] or np.hypot(x[b, k] - x[b, j], y[b, k] - y[b, j]) > diagonal:
                     continue
-                vehicle_polygon(x[j], y[j], np.cos(heading[j]), np.sin(heading[j]), length, width, poly_a)
-                vehicle_polygon(x[k], y[k], np.cos(heading[k]), np.sin(heading[k]), length, width, poly_b)
+                vehicle_polygon(
+                    x[b, j], y[b, j], np.cos(heading[b, j]), np.sin(heading[b, j]), length, width, poly_a
+                )
+                vehicle_polygon(
+                    x[b, k], y[b, k], np.cos(heading[b, k]), np.sin(heading[b, k]), length, width, poly_b
+                )
                 if are_polygons_intersecting(poly_a, poly_b, 0.0, 0.0, 0.0, 0.0)[0]:
-                    raise ValueError(
-                        f"vehicles {j} and {k} overlap at start: ({x[j]:.3f}, {y[j]:.3f}) and "
-                        f"({x[k]:.3f}, {y[k]:.3f}) "
-                        f"with {length} m x {width} m bodies"
-                    )
+                    return (b * n + j) * n + k
+    return -1
 
 
 def altitude_m(state: TrafficState, params: TrafficParams) -> np.ndarray:
