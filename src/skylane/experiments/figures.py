@@ -30,6 +30,7 @@ __all__ = ["draw_panel", "write_figures"]
 STATISTIC = "iqm"
 COLORS = {"bdqn": "tab:blue", "bddqn": "tab:orange", "ddqn": "tab:green", "sdb": "tab:gray"}
 STYLES = {10.0: "-", 20.0: "--"}
+SINGLE_ALGO_COLORS = ("tab:red", "tab:purple", "tab:brown", "tab:olive")
 
 
 def _pyplot():
@@ -55,8 +56,10 @@ def _curve_panel(ax, results: Results, panel: Panel, window: int) -> None:
         smooth = moving_average(curves, window, axis=1)
         point, lo, hi = bootstrap_band(smooth, STATISTIC)
         x = np.arange(1, smooth.shape[1] + 1)
-        color = COLORS.get(s.algo) if len({p.algo for p in panel.series}) > 1 else f"C{k}"
-        style = STYLES.get(s.target_speed, "-") if len({p.algo for p in panel.series}) > 1 else "-"
+        if len({p.algo for p in panel.series}) > 1:  # colour = algorithm, line style = target speed
+            color, style = COLORS.get(s.algo, "tab:purple"), STYLES.get(s.target_speed, "-")
+        else:  # one algorithm: colours outside the algorithm palette, so no line reads as another algorithm
+            color, style = SINGLE_ALGO_COLORS[k % len(SINGLE_ALGO_COLORS)], "-"
         ax.plot(x, point, style, color=color, label=f"{s.label} ({len(seeds)} seeds)")
         ax.fill_between(x, lo, hi, color=color, alpha=0.2, linewidth=0)
         drawn = True

@@ -12,7 +12,6 @@ The cells of the three figures overlap (BDDQN at v = 10 with 15 BSs is in all of
 
 from __future__ import annotations
 
-import json
 import os
 import platform
 import subprocess
@@ -26,7 +25,7 @@ from skylane.config import SkylaneConfig
 from skylane.experiments.executors import Executor
 from skylane.experiments.grid import Cell, unique_cells
 from skylane.experiments.runner import RunCell, train_and_evaluate
-from skylane.experiments.store import write_json
+from skylane.experiments.store import ResultStore, write_json
 from skylane.experiments.sweep import SweepReport, run_sweep
 
 __all__ = [
@@ -281,13 +280,5 @@ def reproduce(
 
 def _compute_seconds(out_dir: Path, cells: list[Cell]) -> float:
     """Sum of the cells' own wall times (over the runs that produced them, resumed sweeps included)."""
-    from skylane.experiments.store import ResultStore
-
     store = ResultStore(out_dir)
-    total = 0.0
-    for cell in cells:
-        if store.is_done(cell):
-            total += float(
-                json.loads((store.cell_dir(cell) / "result.json").read_text()).get("wall_s") or 0.0
-            )
-    return total
+    return sum(float(store.read_result(c).get("wall_s") or 0.0) for c in cells if store.is_done(c))

@@ -115,7 +115,3 @@ class Results:
             return SeedValues(seeds, np.zeros(0))
         start = int(np.floor(curves.shape[1] * (1 - fraction)))
         return SeedValues(seeds, np.nanmean(curves[:, start:], axis=1))
-
-    def episodes_trained(self) -> int:
-        """The longest training run in the tables (0 without learned cells)."""
-        return int(np.nanmax(self.train["episode"]) + 1) if self.train else 0
