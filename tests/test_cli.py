@@ -1,0 +1,54 @@
+"""The ``skylane`` command line: config show / validate, and a smoke run of ``skylane bench --quick``."""
+
+from __future__ import annotations
+
+import json
+
+import pytest
+from typer.testing import CliRunner
+
+from skylane.cli import app
+from skylane.config import SkylaneConfig, load_config
+
+runner = CliRunner()
+
+
+def test_config_show_prints_loadable_defaults(tmp_path):
+    result = runner.invoke(app, ["config", "show"])
+    assert result.exit_code == 0
+    (tmp_path / "c.toml").write_text(result.stdout)
+    assert load_config(tmp_path / "c.toml") == SkylaneConfig()
+
+
+def test_config_validate(tmp_path):
+    good = tmp_path / "good.toml"
+    good.write_text("[bs]\nn_bs = 10\n")
+    result = runner.invoke(app, ["config", "validate", str(good)])
+    assert result.exit_code == 0 and "valid" in result.stdout
+    bad = tmp_path / "bad.toml"
+    bad.write_text("[association]\nquota = 0\n")
+    result = runner.invoke(app, ["config", "validate", str(bad)])
+    assert result.exit_code == 2
+    assert "association.quota" in result.output and "[1, 1000]" in result.output
+
+
+def test_every_command_is_registered():
+    result = runner.invoke(app, ["--help"])
+    for command in ("config", "plot", "bench", "train", "evaluate", "render", "sweep", "reproduce"):
+        assert command in result.stdout
+
+
+@pytest.mark.slow
+def test_bench_quick_reports_every_figure():
+    result = runner.invoke(app, ["bench", "--quick", "--json"])
+    assert result.exit_code == 0, result.output
+    figures = json.loads(result.stdout)
+    for key in (
+        "radio_links_per_s",
+        "traffic_vehicle_substeps_per_s",
+        "batched_agent_steps_per_s",
+        "single_agent_steps_per_s",
+        "memory_mb_per_env",
+        "learner_updates_per_s",
+    ):
+        assert figures[key] > 0
