@@ -191,16 +191,15 @@ class AerialHighwayCore:
         """Start an episode in every env copy; ``seed`` (default: config.seed) fixes all of them."""
         seed = self.config.seed if seed is None else seed
         self.rngs = [np.random.default_rng(s) for s in np.random.SeedSequence(seed).spawn(self.n_envs)]
-        envs = np.arange(self.n_envs)
-        self._reset_envs(envs)
-        self._observe(envs)
-        return self._obs.copy(), self.action_mask()
+        return self._start_episodes(np.arange(self.n_envs))
 
     def new_episodes(self) -> tuple[np.ndarray, np.ndarray]:
         """Start the next episode of every env copy from its running generator; (obs, mask) as ``reset``."""
         if not self.rngs:
             return self.reset()
-        envs = np.arange(self.n_envs)
+        return self._start_episodes(np.arange(self.n_envs))
+
+    def _start_episodes(self, envs: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         self._reset_envs(envs)
         self._observe(envs)
         return self._obs.copy(), self.action_mask()
@@ -293,9 +292,7 @@ class AerialHighwayCore:
             envs = np.flatnonzero(done)
             episodes = [self._episode_metrics(e) for e in envs]
         if done.any() and self.autoreset:
-            self._reset_envs(envs)
-            self._observe(envs)
-            obs, mask = self._obs.copy(), self.action_mask()
+            obs, mask = self._start_episodes(envs)
         return StepResult(
             obs, mask, next_obs, next_mask, r_tran, r_tele, terminated, truncated, valid, done, episodes,
             serving, handover,
