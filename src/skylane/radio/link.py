@@ -226,7 +226,24 @@ def _row_coefficients(scenario: str, fc_ghz: float, heights: bytes) -> np.ndarra
 def _kernel_array(a: np.ndarray) -> np.ndarray:
     """C-contiguous, writeable float64 (a copy only where needed): one numba signature for every call, since
     numba compiles read-only inputs (e.g. broadcast views) separately."""
+    if a.dtype == np.float64 and a.flags.c_contiguous and a.flags.writeable:
+        return a  # the common case, without np.require's overhead (it dominates a one-env call)
     return np.require(a, dtype=np.float64, requirements=("C", "W"))
+
+
+def _broadcast_rows(a: np.ndarray, lead: tuple[int, ...], rows: int) -> np.ndarray:
+    """``a`` [..., n, k] broadcast to ``lead`` and flattened to [rows, k] (a view where no broadcast is needed)."""
+    if a.shape[:-2] != lead:
+        a = np.broadcast_to(a, (*lead, *a.shape[-2:]))
+    return a.reshape(rows, a.shape[-1])
+
+
+@functools.lru_cache(maxsize=16)
+def _row_envs(n_env: int, n_uav: int) -> np.ndarray:
+    """The env copy of each (env, UAV) row."""
+    out = np.repeat(np.arange(n_env), n_uav)
+    out.flags.writeable = False
+    return out
 
 
 def link_budget(
@@ -259,8 +276,8 @@ def link_budget(
     los_u, shadow_n = _required_draws(params, shape, los_u, shadow_n)
     n_env = math.prod(lead)
     rows = (n_env * n_uav, n_bs)  # the kernel works on (env, UAV) rows
-    bs = _kernel_array(np.broadcast_to(bs, (*lead, n_bs, 2)).reshape(n_env, n_bs, 2))
-    uav = _kernel_array(np.broadcast_to(uav, (*lead, n_uav, 3)).reshape(rows[0], 3).T)  # [3, rows]
+    bs = _kernel_array(_broadcast_rows(bs, lead, n_env * n_bs).reshape(n_env, n_bs, 2))
+    uav = np.ascontiguousarray(_broadcast_rows(uav, lead, rows[0]).T)  # [3, rows]: x, y, z each contiguous
     unused = np.empty((0, 0))
     noise_dbm = params.noise_dbm
     out = [np.empty(rows) for _ in LinkBudget._fields]
@@ -268,7 +285,7 @@ def link_budget(
         bs,
         float(params.h_bs_m),
         uav,
-        np.repeat(np.arange(n_env), n_uav),
+        _row_envs(n_env, n_uav),
         _row_coefficients(params.scenario, params.fc_ghz, uav[2].tobytes()),
         float(fspl_intercept_db(params.fc_ghz)),
         LOS_FLOORED_BY_FSPL[params.scenario],
