@@ -30,7 +30,7 @@ from gymnasium.vector.utils import batch_space
 
 from skylane.config import SkylaneConfig
 from skylane.env.core import METRIC_KEYS, AerialHighwayCore, StepResult
-from skylane.env.parallel import RenderedView, resolve_config
+from skylane.env.parallel import RenderedView
 
 __all__ = ["ENV_ID", "AerialHighwayEnv", "AerialHighwayVectorEnv"]
 
@@ -94,15 +94,10 @@ class AerialHighwayEnv(RenderedView, gymnasium.Env):
         render_mode: str | None = None,
         **overrides: Any,
     ):
-        if render_mode not in (None, *self.metadata["render_modes"]):
-            raise ValueError(f"render_mode {render_mode!r} is unknown: allowed None, 'rgb_array'")
-        self.config = resolve_config(config, **overrides)
-        self.core = AerialHighwayCore(self.config, n_envs=1, autoreset=False)
-        self.render_mode = render_mode
+        self._open(config, render_mode, overrides)
         self.observation_space, self.action_space = _spaces(self.core)
         self._done = True
         self._handover = np.zeros(self.core.n_uavs, dtype=bool)
-        self._renderer = None
 
     def reset(
         self, *, seed: int | None = None, options: dict | None = None
@@ -169,18 +164,13 @@ class AerialHighwayVectorEnv(RenderedView, VectorEnv):
         render_mode: str | None = None,
         **overrides: Any,
     ):
-        if render_mode not in (None, *self.metadata["render_modes"]):
-            raise ValueError(f"render_mode {render_mode!r} is unknown: allowed None, 'rgb_array'")
-        self.config = resolve_config(config, **overrides)
-        self.core = AerialHighwayCore(self.config, n_envs=num_envs, autoreset=True)
+        self._open(config, render_mode, overrides, n_envs=num_envs, autoreset=True)
         self.num_envs = num_envs
-        self.render_mode = render_mode
         self.single_observation_space, self.single_action_space = _spaces(self.core)
         self.observation_space = batch_space(self.single_observation_space, num_envs)
         self.action_space = batch_space(self.single_action_space, num_envs)
         self._started = False
         self._handover = np.zeros((num_envs, self.core.n_uavs), dtype=bool)
-        self._renderer = None
 
     def reset(
         self, *, seed: int | None = None, options: dict | None = None

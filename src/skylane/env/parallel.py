@@ -57,6 +57,22 @@ class RenderedView:
     core: AerialHighwayCore
     _renderer: Any = None
 
+    def _open(
+        self,
+        config: SkylaneConfig | str | os.PathLike[str] | None,
+        render_mode: str | None,
+        overrides: Mapping[str, Any],
+        n_envs: int = 1,
+        autoreset: bool = False,
+    ) -> None:
+        """Resolve the scenario and build the core (the single-episode views keep the final state: no autoreset)."""
+        if render_mode not in (None, "rgb_array"):
+            raise ValueError(f"render_mode {render_mode!r} is unknown: allowed None, 'rgb_array'")
+        self.config = resolve_config(config, **overrides)
+        self.core = AerialHighwayCore(self.config, n_envs=n_envs, autoreset=autoreset)
+        self.render_mode = render_mode
+        self._renderer = None
+
     def _frames(self, handovers: Sequence[np.ndarray | None]) -> list[np.ndarray] | None:
         """One RGB frame per env copy (render_mode "rgb_array"), or None with a warning without a render_mode."""
         if self.render_mode is None:
@@ -101,11 +117,7 @@ class AerialHighwayParallelEnv(RenderedView, ParallelEnv):
         render_mode: str | None = None,
         **overrides: Any,
     ):
-        if render_mode not in (None, *self.metadata["render_modes"]):
-            raise ValueError(f"render_mode {render_mode!r} is unknown: allowed None, 'rgb_array'")
-        self.config = resolve_config(config, **overrides)
-        self.core = AerialHighwayCore(self.config, n_envs=1, autoreset=False)
-        self.render_mode = render_mode
+        self._open(config, render_mode, overrides)
         self.possible_agents = [f"uav_{k}" for k in range(self.core.n_uavs)]
         self.agents: list[str] = []
         self._live_set: set[str] = set()
@@ -119,7 +131,6 @@ class AerialHighwayParallelEnv(RenderedView, ParallelEnv):
             a: gymnasium.spaces.MultiDiscrete(list(self.core.action_dims)) for a in self.possible_agents
         }
         self._handover = np.zeros(self.core.n_uavs, dtype=bool)
-        self._renderer = None
 
     def observation_space(self, agent: str) -> gymnasium.spaces.Box:
         self._check_known(agent)
