@@ -2,24 +2,33 @@
 
 from __future__ import annotations
 
-import os
+import contextlib
+from collections.abc import Iterator
 from typing import Any
 
 
-def _single_thread() -> None:
-    for var in ("OMP_NUM_THREADS", "MKL_NUM_THREADS", "OPENBLAS_NUM_THREADS", "NUMBA_NUM_THREADS"):
-        os.environ.setdefault(var, "1")
-    try:
-        import torch
+@contextlib.contextmanager
+def _single_thread() -> Iterator[None]:
+    """One thread for torch and numba while measuring, restored afterwards (the figures are per core).
 
-        torch.set_num_threads(1)
-    except ImportError:  # pragma: no cover
-        pass
+    Thread counts are set through the libraries, never through environment variables: numba refuses a changed
+    NUMBA_NUM_THREADS once its thread pool exists, which would break whatever runs after us in this process.
+    """
+    import numba
+    import torch
+
+    before = torch.get_num_threads(), numba.get_num_threads()
+    torch.set_num_threads(1)
+    numba.set_num_threads(1)
+    try:
+        yield
+    finally:
+        torch.set_num_threads(before[0])
+        numba.set_num_threads(before[1])
 
 
 def run_all(quick: bool = False, progress: bool = True) -> dict[str, Any]:
     """Radio links/s, traffic vehicle-substeps/s, env agent-steps/s (batched and single), memory, learner updates/s."""
-    _single_thread()
     from rich.console import Console
 
     from skylane.agents.benchmark import measure_learner
@@ -37,7 +46,8 @@ def run_all(quick: bool = False, progress: bool = True) -> dict[str, Any]:
         ("learner", lambda: measure_learner(updates=100 if quick else 2000)),
     ]
     results: dict[str, Any] = {}
-    for name, fn in steps:
-        with console.status(f"measuring {name} ..."):
-            results.update(fn())
+    with _single_thread():
+        for name, fn in steps:
+            with console.status(f"measuring {name} ..."):
+                results.update(fn())
     return results
