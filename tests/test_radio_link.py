@@ -5,7 +5,7 @@ import math
 
 import numpy as np
 import pytest
-from hypothesis import given, settings
+from hypothesis import example, given, settings
 from hypothesis import strategies as st
 
 from skylane.radio import (
@@ -258,6 +258,9 @@ _coord = st.one_of(st.sampled_from([0.0, 1e-9, 100.0]), st.floats(-3000.0, 3000.
     st.floats(-90.0, 90.0),
     st.integers(1, 32),
 )
+@example(
+    "uma-av", 5e-324, 5e-324, 0.0, 0.0, 0.0, 1
+)  # subnormal offsets from the BS: the kernel's atan2 scales them
 def test_fast_kernel_matches_the_reference_anywhere(scenario, x, y, fraction, h_bs, tilt_deg, n_elements):
     # Two BSs, one at the origin; the UAV anywhere, including straight above it and at its height.
     lo, hi = altitude_range(scenario)

@@ -110,6 +110,10 @@ def _log(x: float) -> float:
     return e * _LN2_HI + (s * acc + e * _LN2_LO)
 
 
+_TINY = 2.0**-900  # atan2 is scale-free: inputs this small are scaled up by _TINY_SCALE first
+_TINY_SCALE = 2.0**900
+
+
 @njit(cache=True, inline="always", fastmath=_FAST, error_model="numpy")
 def _atan2_first_quadrant(y: float, x: float) -> float:
     """atan2(y, x) for x, y >= 0 (0 when both are 0).
@@ -119,6 +123,9 @@ def _atan2_first_quadrant(y: float, x: float) -> float:
     """
     lo = min(x, y)
     hi = max(x, y)
+    if hi < _TINY:  # subnormal inputs would lose the ratio in the products below; a power of 2 scales exactly
+        lo *= _TINY_SCALE
+        hi *= _TINY_SCALE
     reduce = lo > _TAN_PI_12 * hi
     num = _SQRT3 * lo - hi if reduce else lo
     den = _SQRT3 * hi + lo if reduce else hi
