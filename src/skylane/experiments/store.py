@@ -26,7 +26,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from skylane.config import atomic_write_text
+from skylane.config import atomic_write, atomic_write_text
 from skylane.experiments.grid import Cell
 
 __all__ = ["CellOutcome", "ResultStore", "read_rows", "rows_to_csv"]
@@ -185,7 +185,4 @@ def _write_parquet(path: Path, rows: list[dict[str, Any]]) -> Path:
         raise RuntimeError(
             "Parquet tables need pyarrow (pip install pyarrow); use the csv format instead"
         ) from None
-    tmp = path.with_name(f".{path.name}.tmp")
-    pq.write_table(pa.Table.from_pylist(rows), tmp)
-    tmp.replace(path)
-    return path
+    return atomic_write(path, lambda tmp: pq.write_table(pa.Table.from_pylist(rows), tmp))
