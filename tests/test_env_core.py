@@ -7,18 +7,18 @@ import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
+from skylane.baselines import make_policy
 from skylane.config import SkylaneConfig, with_overrides
-from skylane.env.benchmark import _random_actions
 from skylane.env.core import AerialHighwayCore
 from skylane.radio import link_budget
 
 
 def _run(core: AerialHighwayCore, slots: int, seed: int = 0, action_seed: int = 1):
-    rng = np.random.default_rng(action_seed)
+    policy = make_policy("random", seed=action_seed)
     obs, mask = core.reset(seed=seed)
     out = [obs]
     for _ in range(slots):
-        res = core.step(_random_actions(rng, mask, core.n_rf))
+        res = core.step(policy.act(core, None, mask)[0])
         mask = res.mask
         out += [res.obs, res.r_tran, res.r_tele, res.serving]
     return out
@@ -96,13 +96,13 @@ def test_invariants_over_random_episodes(n_uavs, n_bs, quota, n_rf, lanes, n_bac
         },
     )
     core = AerialHighwayCore(cfg, n_envs=2)
-    rng = np.random.default_rng(seed)
+    policy = make_policy("random", seed=seed)
     _obs, mask = core.reset(seed=seed)
     history = [core.serving.copy()]
     handovers = np.zeros((2, n_uavs), dtype=np.int64)
     for _ in range(60):
         d3d_before = core.d3d_m.copy()
-        res = core.step(_random_actions(rng, mask, n_rf))
+        res = core.step(policy.act(core, None, mask)[0])
         mask = res.mask
         # quota never exceeded; a connected UAV's BS is within d_th of the geometry it chose in
         loads = np.zeros((2, n_bs), dtype=np.int64)
@@ -222,12 +222,12 @@ def test_autoreset_and_episode_metrics():
 def test_state_round_trip_gives_the_same_future():
     cfg = with_overrides(SkylaneConfig(), {"radio.los_mode": "random"})
     core = AerialHighwayCore(cfg, n_envs=2)
-    rng = np.random.default_rng(0)
+    policy = make_policy("random", seed=0)
     _, mask = core.reset(seed=0)
     for _ in range(7):
-        mask = core.step(_random_actions(rng, mask, core.n_rf)).mask
+        mask = core.step(policy.act(core, None, mask)[0]).mask
     state = core.get_state()
-    acts = [_random_actions(rng, mask, core.n_rf) for _ in range(50)]
+    acts = [policy.act(core, None, mask)[0] for _ in range(50)]
     first = [core.step(a).obs for a in acts]
     twin = AerialHighwayCore(cfg, n_envs=2)
     twin.set_state(state)

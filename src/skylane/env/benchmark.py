@@ -7,14 +7,8 @@ import tracemalloc
 
 import numpy as np
 
+from skylane.baselines import make_policy
 from skylane.config import SkylaneConfig
-
-
-def _random_actions(rng: np.random.Generator, mask: np.ndarray, n_rf: int) -> np.ndarray:
-    """Uniform meta-actions and uniform valid candidates (an index 0 where a UAV has none)."""
-    tele = mask[..., 5:]
-    u = np.where(tele, rng.random(tele.shape), -1.0)
-    return np.stack([rng.integers(0, 5, size=mask.shape[:2]), np.argmax(u, axis=-1)], axis=-1)
 
 
 def measure_batched(
@@ -24,14 +18,14 @@ def measure_batched(
     from skylane.env.core import AerialHighwayCore
 
     core = AerialHighwayCore(config, n_envs=n_envs)
-    rng = np.random.default_rng(0)
+    policy = make_policy("random", seed=0)
     _obs, mask = core.reset(seed=0)
     for _ in range(3):  # compile and warm the caches
-        mask = core.step(_random_actions(rng, mask, core.n_rf)).mask
+        mask = core.step(policy.act(core, None, mask)[0]).mask
     flying = 0
     start = time.perf_counter()
     for _ in range(slots):
-        res = core.step(_random_actions(rng, mask, core.n_rf))
+        res = core.step(policy.act(core, None, mask)[0])
         mask = res.mask
         flying += int(res.valid.sum())
     wall = time.perf_counter() - start
@@ -71,7 +65,7 @@ def measure_memory(n_envs: int = 1024, config: SkylaneConfig | None = None) -> d
     tracemalloc.start()
     core = AerialHighwayCore(config, n_envs=n_envs)
     _, mask = core.reset(seed=0)
-    core.step(_random_actions(np.random.default_rng(0), mask, core.n_rf))
+    core.step(make_policy("random", seed=0).act(core, None, mask)[0])
     _, peak = tracemalloc.get_traced_memory()
     tracemalloc.stop()
     return {"memory_mb_per_env": peak / n_envs / 1e6}
