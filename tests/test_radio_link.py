@@ -245,7 +245,7 @@ def test_rate_is_monotone_in_sir(sir, step):
     assert 0.0 <= normalised_rate(sir) <= 1.0
 
 
-_coord = st.one_of(st.sampled_from([0.0, 1e-9, 100.0]), st.floats(-3000.0, 3000.0))
+_coord = st.one_of(st.sampled_from([0.0, -0.0, 1e-9, 100.0]), st.floats(-3000.0, 3000.0))
 
 
 @settings(max_examples=200, deadline=None)
@@ -261,6 +261,7 @@ _coord = st.one_of(st.sampled_from([0.0, 1e-9, 100.0]), st.floats(-3000.0, 3000.
 @example(
     "uma-av", 5e-324, 5e-324, 0.0, 0.0, 0.0, 1
 )  # subnormal offsets from the BS: the kernel's atan2 scales them
+@example("uma-av", -0.0, 0.0, 0.0, 0.0, 0.0, 1)  # straight over the BS, offset -0.0: azimuth 0 in both
 def test_fast_kernel_matches_the_reference_anywhere(scenario, x, y, fraction, h_bs, tilt_deg, n_elements):
     # Two BSs, one at the origin; the UAV anywhere, including straight above it and at its height.
     lo, hi = altitude_range(scenario)

@@ -50,6 +50,8 @@ def link_geometry(bs_xy: ArrayLike, bs_h: ArrayLike, uav_xyz: ArrayLike) -> Link
     return LinkGeometry(
         d2d_m=d2d,
         d3d_m=np.maximum(np.hypot(d2d, dh), D3D_MIN_M),
-        azimuth_rad=np.arctan2(dy, dx),
+        # Straight over a BS (d2D = 0) the direction is undefined; "+ 0.0" turns a -0.0 offset into +0.0 so that
+        # it is 0 (sector 1's boresight) whatever the sign of the zero, as in the fast kernel (arctan2(0, -0) = pi).
+        azimuth_rad=np.arctan2(dy, dx + 0.0),
         elevation_rad=np.arctan2(dh, d2d),
     )
