@@ -54,11 +54,43 @@ def test_reproduce_writes_every_panel_and_the_report(tmp_path):
     assert meta["budget"]["episodes"] == 12 and meta["cells"] == len(sweep.ran) and meta["wall_s"] > 0
 
 
+def _never_called(cell, work_dir):
+    raise AssertionError(f"--report-only ran cell {cell.label}")
+
+
+def test_report_only_draws_a_partial_report_from_the_finished_cells(tmp_path):
+    budget = Budget("t", episodes=12, seeds=3, eval_episodes=3, smooth_window=3, n_bs_values=(5, 15, 25))
+    cells = reproduce_cells(budget)
+    finished = [c for c in cells if c.seed < 2]  # a run stopped after two of its three seeds
+    run_sweep(finished, tmp_path, run_cell=fake_run, executor=InlineExecutor(), progress=False)
+    sweep, report = reproduce(
+        tmp_path, budget, run_cell=_never_called, progress=False, command="t", report_only=True
+    )
+    assert not sweep.ran and len(sweep.skipped) == len(finished) and not sweep.failed
+    text = report.read_text()
+    assert f"of which {len(finished)} done and 0 failed: **a partial report**" in text
+    assert f"the other {len(cells) - len(finished)} cells have not run yet" in text
+    # two seeds per group are below the report's minimum of three: no claim can hold or fail yet
+    verdicts = [
+        line.rsplit("|", 2)[-2].strip()
+        for line in text.splitlines()
+        if line[:4] in {f"| {i} " for i in range(1, 8)}
+    ]
+    assert verdicts == ["**inconclusive at this budget**"] * 7
+    assert len(read_rows(tmp_path / "eval_episodes.csv")) == len(finished) * 3
+    assert (tmp_path / "figures" / "fig4a.png").is_file()
+
+
 def _app():
     app = typer.Typer()
     app.command("sweep")(sweep_command)
     app.command("reproduce")(reproduce_command)
     return app
+
+
+def test_report_only_on_a_folder_without_a_run_is_a_clear_error(tmp_path):
+    result = CliRunner().invoke(_app(), ["reproduce", "--report-only", "--out", str(tmp_path / "none")])
+    assert result.exit_code == 2 and "holds no reproduction to report on" in result.output
 
 
 def test_sweep_command_dry_run_and_bad_input(tmp_path):

@@ -132,9 +132,14 @@ def reproduce_command(
     workers: Workers = None,
     retry_failed: Annotated[bool, typer.Option(help="re-run cells recorded as failed")] = False,
     progress: Annotated[bool, typer.Option(help="show a progress bar over cells")] = True,
+    report_only: Annotated[
+        bool,
+        typer.Option(help="run nothing: draw the figures and REPORT.md from the cells finished so far"),
+    ] = False,
 ):
     """Re-run the paper's Fig. 3, 4 and 5 experiments, draw every panel and write OUT/REPORT.md, which says
-    claim by claim (SPEC.md section 9) whether it holds. Re-running the same command resumes it."""
+    claim by claim (SPEC.md section 9) whether it holds. Re-running the same command resumes it;
+    --report-only looks at a run in progress."""
     from skylane.experiments.executors import make_executor
     from skylane.experiments.reproduce import FULL, QUICK, reproduce
 
@@ -147,10 +152,14 @@ def reproduce_command(
     if changes:
         budget = dataclasses.replace(budget, name=f"{budget.name} (modified)", **changes)
     out = out or Path("results") / budget.name.split()[0]
-    try:
-        executor = make_executor(backend, workers=workers, address=address)
-    except (RuntimeError, ValueError) as err:
-        _fail(str(err))
+    if report_only and not (out / "cells").is_dir():
+        _fail(f"{out} holds no reproduction to report on (no {out / 'cells'} folder)")
+    executor = None
+    if not report_only:
+        try:
+            executor = make_executor(backend, workers=workers, address=address)
+        except (RuntimeError, ValueError) as err:
+            _fail(str(err))
     try:
         sweep, report = reproduce(
             out,
@@ -159,9 +168,11 @@ def reproduce_command(
             progress=progress,
             command=_command_line(),
             retry_failed=retry_failed,
+            report_only=report_only,
         )
     finally:
-        executor.close()
+        if executor is not None:
+            executor.close()
     from skylane.experiments.report import evaluate_claims
     from skylane.experiments.results import Results
 

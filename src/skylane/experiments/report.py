@@ -403,7 +403,7 @@ def render_report(
         f"cell, {budget.get('seeds')} seeds, {budget.get('eval_episodes')} evaluation episodes per cell "
         f"(greedy policy, seeds never used in training), curves smoothed over {budget.get('smooth_window')} "
         "episodes; Fig. 5 at {} BSs |".format(", ".join(str(n) for n in budget.get("n_bs_values", ()))),
-        f"| cells | {meta.get('cells')} ({meta.get('cells_failed', 0)} failed) |",
+        f"| cells | {_cells_line(meta)} |",
         "",
         "## Claims",
         "",
@@ -478,6 +478,17 @@ def _scenario(config_dict: dict[str, Any]) -> dict[str, Any]:
             )
         ),
     }
+
+
+def _cells_line(meta: dict[str, Any]) -> str:
+    total, failed = meta.get("cells"), meta.get("cells_failed", 0)
+    done = meta.get("cells_done", total)
+    if done == total:
+        return f"{total} ({failed} failed)"
+    return (
+        f"{total}, of which {done} done and {failed} failed: **a partial report**, the other "
+        f"{total - done - failed} cells have not run yet"
+    )
 
 
 def write_report(

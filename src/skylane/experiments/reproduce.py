@@ -247,8 +247,14 @@ def reproduce(
     command: str | None = None,
     base: SkylaneConfig | None = None,
     retry_failed: bool = False,
+    report_only: bool = False,
 ) -> tuple[SweepReport, Path]:
-    """Run (or resume) the Fig. 3-5 cells under ``out_dir``, then write the figures and ``REPORT.md``."""
+    """Run (or resume) the Fig. 3-5 cells under ``out_dir``, then write the figures and ``REPORT.md``.
+
+    ``report_only``: run nothing; draw the figures and the report from the cells finished so far (a look at a
+    long run while it is still going, or after it was stopped). The report then says how many cells it
+    covers, and a claim whose groups have fewer than 3 seeds is inconclusive.
+    """
     from skylane.experiments.figures import write_figures
     from skylane.experiments.report import write_report
     from skylane.experiments.results import Results
@@ -256,15 +262,25 @@ def reproduce(
     start = time.perf_counter()
     out_dir = Path(out_dir)
     cells = reproduce_cells(budget, base)
-    sweep = run_sweep(
-        cells, out_dir, run_cell=run_cell, executor=executor, retry_failed=retry_failed, progress=progress
-    )
+    if report_only:
+        store = ResultStore(out_dir)
+        sweep = SweepReport(
+            total=len(cells),
+            skipped=[c.key for c in cells if store.is_done(c)],
+            failed=[c.key for c in cells if store.is_failed(c) and not store.is_done(c)],
+        )
+        sweep.tables = store.consolidate(cells)
+    else:
+        sweep = run_sweep(
+            cells, out_dir, run_cell=run_cell, executor=executor, retry_failed=retry_failed, progress=progress
+        )
     results = Results.from_dir(out_dir)
     figures = write_figures(results, experiments(budget), out_dir / "figures", budget.smooth_window)
     meta = {
         **provenance(command or " ".join(["skylane", *sys.argv[1:]])),
         "budget": asdict(budget),
         "cells": len(cells),
+        "cells_done": len(sweep.ran) + len(sweep.skipped),
         "cells_failed": len(sweep.failed),
         "sweep_wall_s": sweep.wall_s,
         "wall_s": time.perf_counter() - start,

@@ -116,8 +116,9 @@ def run_sweep(
             if bar is not None:
                 task = bar.add_task("cells", total=len(cells), completed=len(report.skipped), status="")
             # longest first (training episodes as the cost): the cells that finish last are the short ones, so the
-            # workers run out of work at nearly the same time
-            order = sorted(pending, key=lambda c: -c.episodes)
+            # workers run out of work at nearly the same time; then seed-major, so that a sweep stopped part-way
+            # has the first seeds of every configuration rather than every seed of the first configurations
+            order = sorted(pending, key=lambda c: (-c.episodes, c.seed))
             jobs = [(c, str(store.work_dir(c)), run_cell) for c in order]
             for outcome in executor.run(jobs) if pending else ():
                 cell = by_key[outcome.key]
