@@ -93,6 +93,21 @@ def test_report_only_on_a_folder_without_a_run_is_a_clear_error(tmp_path):
     assert result.exit_code == 2 and "holds no reproduction to report on" in result.output
 
 
+def test_interrupted_commands_say_how_to_resume(tmp_path, monkeypatch):
+    def interrupted(*args, **kwargs):
+        raise KeyboardInterrupt("signal 15")
+
+    monkeypatch.setattr("skylane.experiments.sweep.run_sweep", interrupted)
+    monkeypatch.setattr("skylane.experiments.reproduce.reproduce", interrupted)
+    for args in (
+        ["sweep", "--out", str(tmp_path), "--algo", "sdb", "--eval-episodes", "1", "--workers", "0"],
+        ["reproduce", "--quick", "--out", str(tmp_path), "--workers", "0"],
+    ):
+        result = CliRunner().invoke(_app(), args)
+        assert result.exit_code == 130, (args, result.output)
+        assert "run the same command again to resume" in result.output
+
+
 def test_sweep_command_dry_run_and_bad_input(tmp_path):
     runner = CliRunner()
     res = runner.invoke(

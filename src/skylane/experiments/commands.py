@@ -6,6 +6,8 @@ from __future__ import annotations
 import dataclasses
 import shlex
 import sys
+from collections.abc import Iterator
+from contextlib import contextmanager
 from pathlib import Path
 from typing import Annotated
 
@@ -26,6 +28,21 @@ Workers = Annotated[
 def _fail(message: str, code: int = 2) -> None:
     typer.secho(message, fg=typer.colors.RED, err=True)
     raise typer.Exit(code)
+
+
+@contextmanager
+def _resumable(out: Path) -> Iterator[None]:
+    """Ctrl-C, or SIGTERM (which the sweep turns into KeyboardInterrupt): say what is kept and how to go on."""
+    try:
+        yield
+    except KeyboardInterrupt:
+        typer.secho(
+            f"interrupted: the finished cells are recorded in {out}; run the same command again to resume "
+            "(the cells that were in flight continue from their last checkpoint)",
+            fg=typer.colors.YELLOW,
+            err=True,
+        )
+        raise typer.Exit(130) from None
 
 
 def _command_line() -> str:
@@ -95,18 +112,19 @@ def sweep_command(
         )
     except (RuntimeError, ValueError) as err:
         _fail(str(err))
-    try:
-        report = run_sweep(
-            cells,
-            out,
-            executor=executor,
-            retry_failed=retry_failed,
-            progress=progress,
-            table_format=table_format,
-        )
-    finally:
-        if executor is not None:
-            executor.close()
+    with _resumable(out):
+        try:
+            report = run_sweep(
+                cells,
+                out,
+                executor=executor,
+                retry_failed=retry_failed,
+                progress=progress,
+                table_format=table_format,
+            )
+        finally:
+            if executor is not None:
+                executor.close()
     typer.echo(
         f"{len(report.ran)} cells run, {len(report.skipped)} already done, {len(report.failed)} failed "
         f"({report.wall_s:.1f} s); tables: {', '.join(str(p) for p in report.tables.values())}"
@@ -160,19 +178,20 @@ def reproduce_command(
             executor = make_executor(backend, workers=workers, address=address)
         except (RuntimeError, ValueError) as err:
             _fail(str(err))
-    try:
-        sweep, report = reproduce(
-            out,
-            budget,
-            executor=executor,
-            progress=progress,
-            command=_command_line(),
-            retry_failed=retry_failed,
-            report_only=report_only,
-        )
-    finally:
-        if executor is not None:
-            executor.close()
+    with _resumable(out):
+        try:
+            sweep, report = reproduce(
+                out,
+                budget,
+                executor=executor,
+                progress=progress,
+                command=_command_line(),
+                retry_failed=retry_failed,
+                report_only=report_only,
+            )
+        finally:
+            if executor is not None:
+                executor.close()
     from skylane.experiments.report import evaluate_claims
     from skylane.experiments.results import Results
 
