@@ -62,16 +62,16 @@ def test_sweep_writes_tidy_tables_and_resume_skips_finished_cells(tmp_path):
     assert calls == [lost.label]
 
 
-def test_cells_run_longest_first_then_seed_major(tmp_path):
-    # a sweep stopped part-way should hold the first seeds of every configuration
+def test_cells_run_seed_major_then_longest_first(tmp_path):
+    # a sweep stopped part-way should hold the first seeds of every configuration, baselines included
     calls: list[str] = []
     run_sweep(SPEC.cells(), tmp_path, run_cell=counting(calls), executor=InlineExecutor(), progress=False)
     assert calls == [
         "bddqn-v10-bs15-s0",
         "ddqn-v10-bs15-s0",
+        "sdb-v10-bs15-s0",
         "bddqn-v10-bs15-s1",
         "ddqn-v10-bs15-s1",
-        "sdb-v10-bs15-s0",
         "sdb-v10-bs15-s1",
     ]
 

@@ -115,10 +115,11 @@ def run_sweep(
             task = None
             if bar is not None:
                 task = bar.add_task("cells", total=len(cells), completed=len(report.skipped), status="")
-            # longest first (training episodes as the cost): the cells that finish last are the short ones, so the
-            # workers run out of work at nearly the same time; then seed-major, so that a sweep stopped part-way
-            # has the first seeds of every configuration rather than every seed of the first configurations
-            order = sorted(pending, key=lambda c: (-c.episodes, c.seed))
+            # seed-major, so that a sweep stopped part-way (or looked at with `reproduce --report-only`) holds the
+            # first seeds of every configuration, baselines included, rather than every seed of the first ones;
+            # within a seed longest first (training episodes as the cost), so the cells that finish last are short
+            # ones and the workers run out of work at nearly the same time
+            order = sorted(pending, key=lambda c: (c.seed, -c.episodes))
             jobs = [(c, str(store.work_dir(c)), run_cell) for c in order]
             for outcome in executor.run(jobs) if pending else ():
                 cell = by_key[outcome.key]
