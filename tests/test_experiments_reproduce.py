@@ -81,6 +81,30 @@ def test_report_only_draws_a_partial_report_from_the_finished_cells(tmp_path):
     assert (tmp_path / "figures" / "fig4a.png").is_file()
 
 
+def test_every_invocation_is_logged_and_the_report_sums_their_wall_time(tmp_path):
+    budget = Budget("t", episodes=4, seeds=1, eval_episodes=2, smooth_window=2, n_bs_values=(5, 15))
+    calls = []
+
+    def interrupted_after_two(cell, work_dir):
+        if len(calls) == 2:
+            raise KeyboardInterrupt("signal 15")
+        calls.append(cell.label)
+        return fake_run(cell, work_dir)
+
+    kwargs = dict(executor=InlineExecutor(), progress=False, command="t")
+    with pytest.raises(KeyboardInterrupt):
+        reproduce(tmp_path, budget, run_cell=interrupted_after_two, **kwargs)
+    sweep, report = reproduce(tmp_path, budget, run_cell=fake_run, **kwargs)  # the resumed run
+    assert sweep.ok and len(sweep.skipped) == 2 and len(sweep.ran) == sweep.total - 2
+    log = json.loads((tmp_path / "invocations.json").read_text())
+    assert [i["interrupted"] for i in log] == [True, False] and log[1]["cells_ran"] == len(sweep.ran)
+    meta = json.loads((tmp_path / "reproduce.json").read_text())
+    assert meta["invocations"] == 2 and meta["sweep_wall_total_s"] == pytest.approx(
+        sum(i["wall_s"] for i in log)
+    )
+    assert "the sweeps of all 2 invocations that ran it took" in report.read_text()
+
+
 def _app():
     app = typer.Typer()
     app.command("sweep")(sweep_command)

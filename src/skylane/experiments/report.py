@@ -388,8 +388,8 @@ def render_report(
         f"skylane {meta.get('skylane', '')}, commit `{meta.get('commit', 'unknown')}`  ",
         f"Machine: {meta.get('machine', '')}, Python {meta.get('python', '')}  ",
         f"Wall time: {_fmt_s(meta.get('wall_s', 0.0))} for this invocation "
-        f"(sweep {_fmt_s(meta.get('sweep_wall_s'))}); the cells' own compute time adds up to "
-        f"{_fmt_s(meta.get('cell_compute_s', 0.0))}.",
+        f"(sweep {_fmt_s(meta.get('sweep_wall_s'))}){_total_wall(meta)}; the cells' own compute time adds "
+        f"up to {_fmt_s(meta.get('cell_compute_s', 0.0))}.",
         "",
         "## Scenario and budget",
         "",
@@ -478,6 +478,14 @@ def _scenario(config_dict: dict[str, Any]) -> dict[str, Any]:
             )
         ),
     }
+
+
+def _total_wall(meta: dict[str, Any]) -> str:
+    """The sweeps' wall time over every invocation, where the run was resumed (or looked at part-way)."""
+    n = meta.get("invocations", 0)
+    if n <= 1 and meta.get("sweep_wall_total_s", 0.0) <= meta.get("sweep_wall_s", 0.0) + 1.0:
+        return ""
+    return f"; the sweeps of all {n} invocations that ran it took {_fmt_s(meta.get('sweep_wall_total_s'))}"
 
 
 def _cells_line(meta: dict[str, Any]) -> str:

@@ -12,13 +12,16 @@ The cells of the three figures overlap (BDDQN at v = 10 with 15 BSs is in all of
 
 from __future__ import annotations
 
+import json
 import os
 import platform
 import subprocess
 import sys
 import time
 from dataclasses import asdict, dataclass
+from datetime import datetime, timezone
 from pathlib import Path
+from typing import Any
 
 import skylane
 from skylane.config import SkylaneConfig
@@ -271,9 +274,19 @@ def reproduce(
         )
         sweep.tables = store.consolidate(cells)
     else:
-        sweep = run_sweep(
-            cells, out_dir, run_cell=run_cell, executor=executor, retry_failed=retry_failed, progress=progress
-        )
+        started, sweep = time.time(), None
+        try:
+            sweep = run_sweep(
+                cells,
+                out_dir,
+                run_cell=run_cell,
+                executor=executor,
+                retry_failed=retry_failed,
+                progress=progress,
+            )
+        finally:  # an interrupted invocation (Ctrl-C, SIGTERM) is logged too: its time counts in the total
+            _log_invocation(out_dir, started, sweep)
+    invocations = _invocations(out_dir)
     results = Results.from_dir(out_dir)
     figures = write_figures(results, experiments(budget), out_dir / "figures", budget.smooth_window)
     meta = {
@@ -283,6 +296,8 @@ def reproduce(
         "cells_done": len(sweep.ran) + len(sweep.skipped),
         "cells_failed": len(sweep.failed),
         "sweep_wall_s": sweep.wall_s,
+        "invocations": len(invocations),
+        "sweep_wall_total_s": sum(float(i["wall_s"]) for i in invocations),
         "wall_s": time.perf_counter() - start,
         "cell_compute_s": _compute_seconds(out_dir, cells),
         "failed_cells": [c.label for c in cells if c.key in set(sweep.failed)],
@@ -292,6 +307,28 @@ def reproduce(
     meta["wall_s"] = time.perf_counter() - start  # figures and report included
     write_json(out_dir / "reproduce.json", meta)
     return sweep, report
+
+
+INVOCATIONS_FILE = "invocations.json"
+
+
+def _invocations(out_dir: Path) -> list[dict[str, Any]]:
+    """The sweeps that ran this reproduction so far, oldest first (one entry per `skylane reproduce` call that
+    ran cells, interrupted ones included)."""
+    path = out_dir / INVOCATIONS_FILE
+    return json.loads(path.read_text()) if path.is_file() else []
+
+
+def _log_invocation(out_dir: Path, started: float, sweep: SweepReport | None) -> None:
+    entry = {
+        "started_utc": datetime.fromtimestamp(started, timezone.utc).isoformat(timespec="seconds"),
+        "wall_s": time.time() - started,
+        "interrupted": sweep is None,
+        "cells_ran": None if sweep is None else len(sweep.ran),
+        "cells_failed": None if sweep is None else len(sweep.failed),
+    }
+    out_dir.mkdir(parents=True, exist_ok=True)
+    write_json(out_dir / INVOCATIONS_FILE, [*_invocations(out_dir), entry])
 
 
 def _compute_seconds(out_dir: Path, cells: list[Cell]) -> float:
