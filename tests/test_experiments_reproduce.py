@@ -70,6 +70,7 @@ def test_report_only_draws_a_partial_report_from_the_finished_cells(tmp_path):
     text = report.read_text()
     assert f"of which {len(finished)} done and 0 failed: **a partial report**" in text
     assert f"the other {len(cells) - len(finished)} cells have not run yet" in text
+    assert f"> **Partial report**: {len(finished)} of {len(cells)} cells are done" in text
     # two seeds per group are below the report's minimum of three: no claim can hold or fail yet
     verdicts = [
         line.rsplit("|", 2)[-2].strip()

@@ -391,6 +391,7 @@ def render_report(
         f"(sweep {_fmt_s(meta.get('sweep_wall_s'))}){_total_wall(meta)}; the cells' own compute time adds "
         f"up to {_fmt_s(meta.get('cell_compute_s', 0.0))}.",
         "",
+        *_partial_banner(meta),
         "## Scenario and budget",
         "",
         "| | |",
@@ -486,6 +487,19 @@ def _total_wall(meta: dict[str, Any]) -> str:
     if n <= 1 and meta.get("sweep_wall_total_s", 0.0) <= meta.get("sweep_wall_s", 0.0) + 1.0:
         return ""
     return f"; the sweeps of all {n} invocations that ran it took {_fmt_s(meta.get('sweep_wall_total_s'))}"
+
+
+def _partial_banner(meta: dict[str, Any]) -> list[str]:
+    total, done = meta.get("cells"), meta.get("cells_done", meta.get("cells"))
+    if done == total:
+        return []
+    return [
+        f"> **Partial report**: {done} of {total} cells are done; the others have not run yet (or failed). "
+        f"Every number below is over the finished cells only, and a claim whose groups have fewer than "
+        f"{MIN_SEEDS} seeds is inconclusive. Re-running the reproduction (without `--report-only`; with "
+        "`--retry-failed` for failed cells) goes on from where it stopped.",
+        "",
+    ]
 
 
 def _cells_line(meta: dict[str, Any]) -> str:
