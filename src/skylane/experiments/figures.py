@@ -60,7 +60,13 @@ def _curve_panel(ax, results: Results, panel: Panel, window: int) -> None:
             color, style = COLORS.get(s.algo, "tab:purple"), STYLES.get(s.target_speed, "-")
         else:  # one algorithm: colours outside the algorithm palette, so no line reads as another algorithm
             color, style = SINGLE_ALGO_COLORS[k % len(SINGLE_ALGO_COLORS)], "-"
-        ax.plot(x, point, style, color=color, label=f"{s.label} ({len(seeds)} seeds)")
+        ax.plot(
+            x,
+            point,
+            style,
+            color=color,
+            label=f"{s.label} ({len(seeds)} seed{'' if len(seeds) == 1 else 's'})",
+        )
         ax.fill_between(x, lo, hi, color=color, alpha=0.2, linewidth=0)
         drawn = True
     if panel.hline is not None:
@@ -102,14 +108,10 @@ def _by_n_bs_panel(ax, results: Results, panel: Panel, n_bs_values: Sequence[int
     width = 0.8 / len(panel.series)
     drawn = False
     for k, s in enumerate(panel.series):
-        groups = [
-            (
-                s.label if i == 0 else "_",
-                s.algo,
-                results.eval_values(panel.metric, s.algo, s.target_speed, n).values,
-            )
-            for i, n in enumerate(n_bs_values)
-        ]
+        values = [results.eval_values(panel.metric, s.algo, s.target_speed, n).values for n in n_bs_values]
+        # one legend entry per series, on its first BS count with data (a partial run may lack the others)
+        first = next((i for i, v in enumerate(values) if v.size), -1)
+        groups = [(s.label if i == first else "_", s.algo, v) for i, v in enumerate(values)]
         x = np.arange(len(n_bs_values)) + (k - (len(panel.series) - 1) / 2) * width
         drawn |= _bars(ax, groups, x, width)
     ax.set_xticks(np.arange(len(n_bs_values)), [str(n) for n in n_bs_values])
