@@ -3,6 +3,8 @@
 from __future__ import annotations
 
 import json
+import subprocess
+import sys
 
 import pytest
 from typer.testing import CliRunner
@@ -39,6 +41,16 @@ def test_every_command_is_registered():
 
 
 @pytest.mark.slow
+def test_help_imports_no_heavy_library():
+    # `skylane --help` builds every command; matplotlib, torch and Ray load only when a command runs
+    code = (
+        "import sys, typer.main; from skylane.cli import app; typer.main.get_command(app); "
+        "print(sorted(m for m in ('matplotlib', 'torch', 'ray') if m in sys.modules))"
+    )
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True).stdout
+    assert out.strip() == "[]"
+
+
 def test_bench_quick_reports_every_figure():
     result = runner.invoke(app, ["bench", "--quick", "--json"])
     assert result.exit_code == 0, result.output

@@ -18,13 +18,11 @@ from typing import Annotated, Any
 
 import numpy as np
 import typer
-from matplotlib.backends.backend_agg import FigureCanvasAgg
-from matplotlib.collections import LineCollection, PolyCollection
-from matplotlib.figure import Figure
-from matplotlib.lines import Line2D
-from matplotlib.patches import Rectangle
 
 from skylane.config import SkylaneConfig
+
+# matplotlib (about 1 s to import) is imported where a renderer is built, not here: the CLI registers
+# render_command from this module, and `skylane --help` should not pay for it.
 
 __all__ = ["AerialHighwayRenderer", "render_command", "render_episode", "uav_outline", "write_video"]
 
@@ -56,6 +54,9 @@ class AerialHighwayRenderer:
     """Draws frames of one env copy of an AerialHighwayCore; reuse it for many frames (it keeps a figure)."""
 
     def __init__(self, config: SkylaneConfig, dpi: int = 80, figsize: tuple[float, float] = (11.0, 6.4)):
+        from matplotlib.backends.backend_agg import FigureCanvasAgg
+        from matplotlib.figure import Figure
+
         self.config = config
         self.fig = Figure(figsize=figsize, dpi=dpi, facecolor="white")
         self.canvas = FigureCanvasAgg(self.fig)
@@ -89,6 +90,10 @@ class AerialHighwayRenderer:
 
     # ------------------------------------------------------------------------------------------------ figure
     def _build(self) -> None:
+        from matplotlib.collections import LineCollection, PolyCollection
+        from matplotlib.lines import Line2D
+        from matplotlib.patches import Rectangle
+
         cfg, fig = self.config, self.fig
         hw, area = cfg.highway, cfg.area
         self.lane_ys = hw.lane0_y_m + hw.lane_width_m * np.arange(hw.lanes_count)
