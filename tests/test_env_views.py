@@ -67,7 +67,9 @@ def test_parallel_spaces_rewards_and_infos():
     assert np.array_equal(space.low, core.obs_low) and np.array_equal(space.high, core.obs_high)
     assert env.action_space("uav_2").nvec.tolist() == [5, core.n_rf]
     assert infos["uav_0"]["serving_bs"] == -1  # nobody is attached before the first slot
-    assert infos["uav_0"]["action_mask"].dtype == np.int8 and infos["uav_0"]["action_mask"].shape == (10,)
+    meta_mask, tele_mask = infos["uav_0"]["action_mask"]  # one mask per branch, as MultiDiscrete.sample takes
+    assert meta_mask.dtype == tele_mask.dtype == np.int8
+    assert meta_mask.shape == (5,) and tele_mask.shape == (core.n_rf,)
 
     actions = {a: np.array([1, 0]) for a in env.agents}  # IDLE, best-WR candidate
     obs, rewards, terms, truncs, infos = env.step(actions)
@@ -84,7 +86,27 @@ def test_parallel_spaces_rewards_and_infos():
         assert info["handover"] is False  # the first attachment is not a handover (SPEC.md section 4)
         assert obs[agent] in env.observation_space(agent)
         mask = core.action_mask()[0, int(agent[4:])]
-        assert np.array_equal(info["action_mask"], mask.astype(np.int8))
+        assert np.array_equal(np.concatenate(info["action_mask"]), mask.astype(np.int8))
+
+
+def test_parallel_action_mask_samples_only_allowed_candidates():
+    # 5 BSs and n_rf 5: some UAVs see fewer than 5 candidates, so the candidate mask has zeros to respect
+    env = AerialHighwayParallelEnv(with_overrides(SHORT, {"bs.n_bs": 5}))
+    _, infos = env.reset(seed=2)
+    partial = 0
+    for _ in range(8):
+        actions = {}
+        for agent in env.agents:
+            meta_mask, tele_mask = infos[agent]["action_mask"]
+            partial += int(tele_mask.sum() < len(tele_mask))
+            for _draw in range(20):
+                a = env.action_space(agent).sample(mask=infos[agent]["action_mask"])
+                assert meta_mask[a[0]] == 1 and (tele_mask[a[1]] == 1 or not tele_mask.any())
+            actions[agent] = a
+        _, _, _, _, infos = env.step(actions)
+        if not env.agents:
+            break
+    assert partial > 0  # the check above was exercised on a partial candidate list
 
 
 def _collision_config() -> SkylaneConfig:

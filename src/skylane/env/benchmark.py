@@ -49,7 +49,7 @@ def measure_single(slots: int = 4000, config: SkylaneConfig | None = None) -> di
             _, infos = env.reset()
         actions = {}
         for agent in env.agents:
-            tele = np.flatnonzero(infos[agent]["action_mask"][5:])
+            tele = np.flatnonzero(infos[agent]["action_mask"][1])
             actions[agent] = np.array([rng.integers(5), tele[rng.integers(len(tele))] if len(tele) else 0])
         steps += len(actions)
         _obs, _rewards, _terms, _truncs, infos = env.step(actions)

@@ -22,7 +22,7 @@ import numpy as np
 from pettingzoo import ParallelEnv
 
 from skylane.config import SkylaneConfig, load_config, with_overrides
-from skylane.env.core import AerialHighwayCore
+from skylane.env.core import N_TRANSPORT_ACTIONS, AerialHighwayCore
 
 __all__ = ["AerialHighwayParallelEnv", "RenderedView", "resolve_config"]
 
@@ -92,6 +92,13 @@ class RenderedView:
             self._renderer = None
 
 
+def _branch_masks(mask: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """A UAV's flat [5 + n_rf] mask as (meta-action mask, candidate mask), int8: what
+    ``MultiDiscrete([5, n_rf]).sample(mask=...)`` (and PettingZoo's API test, which samples with it) expects."""
+    mask = mask.astype(np.int8)
+    return mask[:N_TRANSPORT_ACTIONS], mask[N_TRANSPORT_ACTIONS:]
+
+
 class AerialHighwayParallelEnv(RenderedView, ParallelEnv):
     """The paper's multi-UAV MDP as a PettingZoo ParallelEnv (see the module docstring).
 
@@ -99,8 +106,9 @@ class AerialHighwayParallelEnv(RenderedView, ParallelEnv):
     - ``action_space(agent)``: MultiDiscrete([5, n_rf]) = (highway-env meta-action, index into the candidate
       list);
     - rewards: r_tran + r_tele (Eqs. 13-14, the learning target's sum); infos per agent: ``r_tran``,
-      ``r_tele``, ``serving_bs`` (-1: disconnected), ``handover`` (eta_k), ``action_mask`` (int8 [5 + n_rf],
-      the PettingZoo convention; tele indices past the candidate list are 0) and, on the episode's last step,
+      ``r_tele``, ``serving_bs`` (-1: disconnected), ``handover`` (eta_k), ``action_mask`` (a tuple of int8
+      masks, [5] for the meta-action and [n_rf] for the candidate index, the form Gymnasium's
+      ``MultiDiscrete.sample(mask=...)`` takes; tele indices past the candidate list are 0) and, on the episode's last step,
       ``episode`` (SPEC.md section 8 metrics). ``reset()`` infos carry ``serving_bs`` and ``action_mask``
       only.
     """
@@ -155,7 +163,7 @@ class AerialHighwayParallelEnv(RenderedView, ParallelEnv):
         self._handover[:] = False
         serving = self.core.serving[0]
         infos = {
-            a: {"serving_bs": int(serving[k]), "action_mask": mask[0, k].astype(np.int8)}
+            a: {"serving_bs": int(serving[k]), "action_mask": _branch_masks(mask[0, k])}
             for k, a in enumerate(self.agents)
         }
         return {a: obs[0, k] for k, a in enumerate(self.agents)}, infos
@@ -187,7 +195,7 @@ class AerialHighwayParallelEnv(RenderedView, ParallelEnv):
         r_tran, r_tele = res.r_tran[0].tolist(), res.r_tele[0].tolist()
         term, trunc = res.terminated[0].tolist(), res.truncated[0].tolist()
         serving, handover = res.serving[0].tolist(), res.handover[0].tolist()
-        next_obs, masks = res.next_obs[0], res.next_mask[0].astype(np.int8)
+        next_obs, masks = res.next_obs[0], res.next_mask[0]
         obs, rewards, terms, truncs, infos = {}, {}, {}, {}, {}
         for agent, k in zip(live, ks, strict=True):
             obs[agent] = next_obs[k]  # the true successor, never an autoreset's first observation
@@ -198,7 +206,7 @@ class AerialHighwayParallelEnv(RenderedView, ParallelEnv):
                 "r_tele": r_tele[k],
                 "serving_bs": serving[k],
                 "handover": handover[k],
-                "action_mask": masks[k],
+                "action_mask": _branch_masks(masks[k]),
             }
             if res.episodes:
                 infos[agent]["episode"] = dict(res.episodes[0])
