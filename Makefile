@@ -3,11 +3,11 @@ VENV := .venv
 BIN := $(VENV)/bin
 OUT ?= results/quick
 
-.PHONY: setup run test lint bench figures clean
+.PHONY: setup run test lint bench figures clean constraints
 
 setup: $(VENV)/.skylane-installed
 
-$(VENV)/.skylane-installed: pyproject.toml scripts/setup.sh
+$(VENV)/.skylane-installed: pyproject.toml constraints.txt scripts/setup.sh
 	bash scripts/setup.sh
 	touch $@
 
@@ -24,6 +24,10 @@ lint: setup
 
 bench: setup
 	$(BIN)/skylane bench
+
+constraints: setup  # pin what the venv holds now (after the tests pass with it)
+	{ sed -n '1,4p' constraints.txt; $(BIN)/pip freeze --exclude-editable | grep -v -i -E '^(torch|nvidia|triton)'; } > constraints.txt.new
+	mv constraints.txt.new constraints.txt
 
 clean:
 	rm -rf $(VENV) .pytest_cache .ruff_cache

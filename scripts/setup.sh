@@ -14,5 +14,10 @@ fi
 if ! .venv/bin/python -c "import torch" 2>/dev/null; then
   .venv/bin/python -m pip install --quiet "$TORCH" || .venv/bin/python -m pip install --quiet torch
 fi
-.venv/bin/python -m pip install --quiet -e ".[${EXTRAS}]"
+CONSTRAINTS=${SKYLANE_CONSTRAINTS-constraints.txt}  # set SKYLANE_CONSTRAINTS= (empty) for the newest versions
+if [ -z "$CONSTRAINTS" ] || ! .venv/bin/python -m pip install --quiet -c "$CONSTRAINTS" -e ".[${EXTRAS}]"; then
+  [ -n "$CONSTRAINTS" ] && echo "setup: the versions pinned in $CONSTRAINTS do not install here;" \
+    "installing the newest ones pyproject.toml allows" >&2
+  .venv/bin/python -m pip install --quiet -e ".[${EXTRAS}]"
+fi
 .venv/bin/python -c "import skylane, torch; print(f'skylane {skylane.__version__} ready (torch {torch.__version__})')"
