@@ -486,7 +486,8 @@ def _total_wall(meta: dict[str, Any]) -> str:
     n = meta.get("invocations", 0)
     if n <= 1 and meta.get("sweep_wall_total_s", 0.0) <= meta.get("sweep_wall_s", 0.0) + 1.0:
         return ""
-    return f"; the sweeps of all {n} invocations that ran it took {_fmt_s(meta.get('sweep_wall_total_s'))}"
+    total = _fmt_s(meta.get("sweep_wall_total_s"))
+    return f"; the sweeps of all {n} invocations that ran it took {total} (`invocations.json`: each, with its machine)"
 
 
 def _partial_banner(meta: dict[str, Any]) -> list[str]:

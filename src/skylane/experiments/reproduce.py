@@ -275,6 +275,7 @@ def reproduce(
         sweep.tables = store.consolidate(cells)
     else:
         started, sweep = time.time(), None
+        done_before = _done(out_dir, cells)
         try:
             sweep = run_sweep(
                 cells,
@@ -285,7 +286,7 @@ def reproduce(
                 progress=progress,
             )
         finally:  # an interrupted invocation (Ctrl-C, SIGTERM) is logged too: its time counts in the total
-            _log_invocation(out_dir, started, sweep)
+            _log_invocation(out_dir, started, sweep, _done(out_dir, cells) - done_before)
     invocations = _invocations(out_dir)
     results = Results.from_dir(out_dir)
     figures = write_figures(results, experiments(budget), out_dir / "figures", budget.smooth_window)
@@ -319,13 +320,34 @@ def _invocations(out_dir: Path) -> list[dict[str, Any]]:
     return json.loads(path.read_text()) if path.is_file() else []
 
 
-def _log_invocation(out_dir: Path, started: float, sweep: SweepReport | None) -> None:
+def _done(out_dir: Path, cells: list[Cell]) -> int:
+    store = ResultStore(out_dir)
+    return sum(store.is_done(c) for c in cells)
+
+
+def _cpu_model() -> str:
+    """The CPU's name (Linux: /proc/cpuinfo): a resumed run's invocations may run on different machines, whose
+    speeds differ, and the log says which ran what."""
+    try:
+        with open("/proc/cpuinfo") as fh:
+            for line in fh:
+                if line.startswith("model name"):
+                    return line.split(":", 1)[1].strip()
+    except OSError:
+        pass
+    return platform.processor() or platform.machine()
+
+
+def _log_invocation(out_dir: Path, started: float, sweep: SweepReport | None, finished: int) -> None:
+    """Append this invocation to ``invocations.json``; ``finished``: the cells it completed (also when it was
+    interrupted, when ``sweep`` is None)."""
     entry = {
         "started_utc": datetime.fromtimestamp(started, timezone.utc).isoformat(timespec="seconds"),
         "wall_s": time.time() - started,
         "interrupted": sweep is None,
-        "cells_ran": None if sweep is None else len(sweep.ran),
+        "cells_ran": finished,
         "cells_failed": None if sweep is None else len(sweep.failed),
+        "machine": f"{_cpu_model()}, {os.cpu_count()} cores",
     }
     out_dir.mkdir(parents=True, exist_ok=True)
     write_json(out_dir / INVOCATIONS_FILE, [*_invocations(out_dir), entry])
