@@ -487,7 +487,8 @@ def _total_wall(meta: dict[str, Any]) -> str:
     if n <= 1 and meta.get("sweep_wall_total_s", 0.0) <= meta.get("sweep_wall_s", 0.0) + 1.0:
         return ""
     total = _fmt_s(meta.get("sweep_wall_total_s"))
-    return f"; the sweeps of all {n} invocations that ran it took {total} (`invocations.json`: each, with its machine)"
+    runs = "the sweep that ran it" if n == 1 else f"the sweeps of all {n} invocations that ran it"
+    return f"; {runs} took {total} (`invocations.json`: each, with its machine)"
 
 
 def _partial_banner(meta: dict[str, Any]) -> list[str]:
