@@ -93,9 +93,8 @@ class RenderedView:
 
 
 def _branch_masks(mask: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """A UAV's flat [5 + n_rf] mask as (meta-action mask, candidate mask), int8: what
+    """A UAV's flat int8 [5 + n_rf] mask as (meta-action mask, candidate mask) views: what
     ``MultiDiscrete([5, n_rf]).sample(mask=...)`` (and PettingZoo's API test, which samples with it) expects."""
-    mask = mask.astype(np.int8)
     return mask[:N_TRANSPORT_ACTIONS], mask[N_TRANSPORT_ACTIONS:]
 
 
@@ -161,9 +160,9 @@ class AerialHighwayParallelEnv(RenderedView, ParallelEnv):
         obs, mask = self.core.reset(seed) if seed is not None else self.core.new_episodes()
         self._set_agents(self.possible_agents[:])
         self._handover[:] = False
-        serving = self.core.serving[0]
+        serving, mask = self.core.serving[0], mask[0].astype(np.int8)
         infos = {
-            a: {"serving_bs": int(serving[k]), "action_mask": _branch_masks(mask[0, k])}
+            a: {"serving_bs": int(serving[k]), "action_mask": _branch_masks(mask[k])}
             for k, a in enumerate(self.agents)
         }
         return {a: obs[0, k] for k, a in enumerate(self.agents)}, infos
@@ -195,7 +194,7 @@ class AerialHighwayParallelEnv(RenderedView, ParallelEnv):
         r_tran, r_tele = res.r_tran[0].tolist(), res.r_tele[0].tolist()
         term, trunc = res.terminated[0].tolist(), res.truncated[0].tolist()
         serving, handover = res.serving[0].tolist(), res.handover[0].tolist()
-        next_obs, masks = res.next_obs[0], res.next_mask[0]
+        next_obs, masks = res.next_obs[0], res.next_mask[0].astype(np.int8)
         obs, rewards, terms, truncs, infos = {}, {}, {}, {}, {}
         for agent, k in zip(live, ks, strict=True):
             obs[agent] = next_obs[k]  # the true successor, never an autoreset's first observation
