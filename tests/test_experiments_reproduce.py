@@ -99,12 +99,10 @@ def test_every_invocation_is_logged_and_the_report_sums_their_wall_time(tmp_path
     assert sweep.ok and len(sweep.skipped) == 2 and len(sweep.ran) == sweep.total - 2
     log = json.loads((tmp_path / "invocations.json").read_text())
     assert [i["interrupted"] for i in log] == [True, False]
-    assert [i["cells_ran"] for i in log] == [
-        2,
-        len(sweep.ran),
-    ]  # the interrupted one counts its finished cells
-    assert all(i["machine"].endswith(" cores") for i in log)
+    # the interrupted one counts its finished cells
+    assert [i["cells_ran"] for i in log] == [2, len(sweep.ran)]
     meta = json.loads((tmp_path / "reproduce.json").read_text())
+    assert all(i["machine"] == meta["machine"] and " cores" in i["machine"] for i in log)
     assert meta["invocations"] == 2 and meta["sweep_wall_total_s"] == pytest.approx(
         sum(i["wall_s"] for i in log)
     )

@@ -237,7 +237,7 @@ def provenance(command: str) -> dict[str, object]:
         "skylane": skylane.__version__,
         "commit": (commit + (" (with uncommitted changes)" if dirty else "")) or "unknown",
         "python": platform.python_version(),
-        "machine": f"{platform.machine()}, {os.cpu_count()} cores, {platform.system()}",
+        "machine": _machine(),
     }
 
 
@@ -325,17 +325,16 @@ def _done(out_dir: Path, cells: list[Cell]) -> int:
     return sum(store.is_done(c) for c in cells)
 
 
-def _cpu_model() -> str:
-    """The CPU's name (Linux: /proc/cpuinfo): a resumed run's invocations may run on different machines, whose
-    speeds differ, and the log says which ran what."""
+def _machine() -> str:
+    """The CPU's name (Linux: /proc/cpuinfo), architecture, core count and OS: a resumed run's invocations may
+    run on different machines, whose speeds differ, and the log and the report say which ran what."""
+    cpu = platform.processor()
     try:
         with open("/proc/cpuinfo") as fh:
-            for line in fh:
-                if line.startswith("model name"):
-                    return line.split(":", 1)[1].strip()
+            cpu = next((ln.split(":", 1)[1].strip() for ln in fh if ln.startswith("model name")), cpu)
     except OSError:
         pass
-    return platform.processor() or platform.machine()
+    return ", ".join(x for x in (cpu, platform.machine(), f"{os.cpu_count()} cores", platform.system()) if x)
 
 
 def _log_invocation(out_dir: Path, started: float, sweep: SweepReport | None, finished: int) -> None:
@@ -347,7 +346,7 @@ def _log_invocation(out_dir: Path, started: float, sweep: SweepReport | None, fi
         "interrupted": sweep is None,
         "cells_ran": finished,
         "cells_failed": None if sweep is None else len(sweep.failed),
-        "machine": f"{_cpu_model()}, {os.cpu_count()} cores",
+        "machine": _machine(),
     }
     out_dir.mkdir(parents=True, exist_ok=True)
     write_json(out_dir / INVOCATIONS_FILE, [*_invocations(out_dir), entry])
