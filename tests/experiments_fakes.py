@@ -17,7 +17,8 @@ from skylane.experiments.grid import Cell
 from skylane.experiments.runner import CellRun
 
 # evaluation levels: the learned agents beat DDQN and SDB, as the paper claims
-LEVEL = {"bddqn": 1.0, "bdqn": 0.95, "ddqn": 0.7, "sdb": 0.8, "random": 0.2}
+LEVEL = {"bddqn": 1.0, "bdqn": 0.95, "ddqn": 0.7, "sdb": 0.8, "a3": 0.9, "a3@vmax": 0.85, "random": 0.2}
+ORACLE = 9.0  # the comm optimum of every fake episode
 FAIL_FLAG = "FAIL_DDQN"  # a file of this name in the results folder makes every ddqn cell raise
 
 
@@ -46,6 +47,15 @@ def fake_run(cell: Cell, work_dir: Path) -> CellRun:
     train = [_row(level, 1.0 - np.exp(-(t + 1) / 5.0), rng, cell) for t in range(cell.episodes)]
     seed_offset = rng.normal(0, 0.01)
     evals = [_row(level + seed_offset, 1.0, rng, cell) for _ in range(cell.eval_episodes)]
+    if (
+        not cell.learned
+    ):  # the bounds, for the rules only: learned cells as evaluated before the bounds existed
+        for row in evals:
+            row |= {
+                "comm_oracle": ORACLE,
+                "comm_optimality": row["comm_return"] / ORACLE,
+                "min_ho_rate": 0.004,
+            }
     (work_dir / "ran").write_text("1")
     return CellRun(train, evals, {"transport_return": float(np.mean([r["transport_return"] for r in evals]))})
 

@@ -112,6 +112,29 @@ def test_handover_diagnosis_tool(checkpoint):
     assert rows["agent"].get("median Q margin over staying", 0.0) >= 0.0
 
 
+def test_a_saved_policy_is_small_and_acts_like_the_checkpoint(checkpoint, tmp_path):
+    from skylane.agents import save_policy
+
+    policy = load_policy(checkpoint)
+    path = save_policy(policy, tmp_path / "policy.pt")
+    assert path.stat().st_size < checkpoint.stat().st_size / 5  # weights only: no replay, optimiser or target
+    again = load_policy(path)
+    cfg = policy.config
+    a, b = evaluate(cfg, policy, 3, seed=5).rows, evaluate(cfg, again, 3, seed=5).rows
+    assert a == b
+
+
+def test_the_bounds_are_in_every_row_and_can_be_left_out():
+    cfg = scenario()
+    rows = evaluate(cfg, make_policy("a3@vmax"), 3, seed=2).rows
+    for row in rows:
+        assert row["comm_optimality"] == pytest.approx(row["comm_return"] / row["comm_oracle"])
+        assert 0 <= row["min_ho_rate"] <= row["ho_rate"] and row["oracle_exact"] is True
+    plain = evaluate(cfg, make_policy("a3@vmax"), 3, seed=2, bounds=False).rows
+    assert [{k: r[k] for k in p} for r, p in zip(rows, plain, strict=True)] == plain  # nothing else changes
+    assert "comm_oracle" not in plain[0]
+
+
 def test_load_policy_refuses_what_is_not_a_checkpoint(tmp_path):
     bad = tmp_path / "bad.pt"
     bad.write_bytes(b"not a checkpoint")
@@ -160,6 +183,19 @@ def test_train_and_evaluate_commands(tmp_path):
         cli(), ["evaluate", "--policy", "sdb", "--episodes", "1", "--config", str(config_file)]
     )
     assert result.exit_code == 0 and "transport_return" in result.output
+
+    args = ["evaluate", "--policy", "a3", "--transport", "vmax", "--episodes", "2", "--json"]
+    result = runner.invoke(cli(), [*args, "--config", str(config_file)])
+    assert result.exit_code == 0, result.output
+    summary = json.loads(result.output)
+    assert {"comm_oracle", "comm_optimality", "min_ho_rate"} <= set(summary) and summary[
+        "oracle_exact"
+    ] is True
+    assert 0 < summary["comm_optimality"] <= 1 and summary["min_ho_rate"] <= summary["ho_rate"]
+    result = runner.invoke(
+        cli(), ["evaluate", "--checkpoint", str(out / "checkpoint.pt"), "--transport", "vmax"]
+    )
+    assert result.exit_code == 2 and "--transport" in result.output
 
     result = runner.invoke(cli(), ["evaluate", "--policy", "sdb", "--checkpoint", str(out / "checkpoint.pt")])
     assert result.exit_code == 2

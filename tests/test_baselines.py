@@ -127,3 +127,53 @@ def test_every_policy_flies_a_whole_episode(name):
 def test_unknown_policy():
     with pytest.raises(ValueError, match="sdb"):
         make_policy("nearest")
+    with pytest.raises(ValueError, match=r"transport rule .fast..*vmax"):
+        make_policy("a3@fast")
+    with pytest.raises(ValueError, match="names transport 'vmax'"):
+        make_policy("a3@vmax", transport="autopilot")
+
+
+def test_sticky_stays_while_the_serving_bs_is_a_candidate(core):
+    policy = make_policy("sticky")
+    first, _ = policy.act(core, None, core.action_mask())
+    strongest, _ = make_policy("max-sir").act(core, None, core.action_mask())
+    np.testing.assert_array_equal(first[..., 1], strongest[..., 1])  # no serving BS yet: the strongest
+    checked = 0
+    for _ in range(6):
+        served_before = core.serving.copy()
+        actions, autopilot = policy.act(core, None, core.action_mask())
+        picked = np.take_along_axis(core.cand, actions[..., 1:2], axis=2)[..., 0]
+        still = ((core.cand == served_before[..., None]) & (served_before[..., None] >= 0)).any(axis=2)
+        np.testing.assert_array_equal(picked[still], served_before[still])
+        checked += still.sum()
+        core.step(actions, autopilot)
+    assert checked > 50
+
+
+@pytest.mark.parametrize("rule", ["sdb", "a3"])
+def test_vmax_flies_the_autopilot_at_v_max(rule):
+    cfg = with_overrides(SkylaneConfig(), {"episode.duration": 25})
+    core = AerialHighwayCore(cfg, n_envs=2)
+    speeds = {}
+    for transport in ("autopilot", "vmax"):
+        obs, mask = core.reset(seed=4)
+        policy = make_policy(rule, cfg, transport=transport)
+        for t in range(25):
+            actions, autopilot = policy.act(core, obs, mask)
+            res = core.step(actions, autopilot)
+            obs, mask = res.obs, res.mask
+            if t == 10:  # the autopilot's set-point: the target speed v it spawned with, or v_max
+                want = cfg.uavs.v_max if transport == "vmax" else cfg.uavs.target_speed
+                assert (core.traffic.target_speed[:, : core.n_uavs][core.alive] == want).all()
+        speeds[transport] = res.episodes[0]["mean_speed"]
+    assert speeds["autopilot"] == pytest.approx(10.0, abs=0.5)
+    assert speeds["vmax"] > 17.0  # it accelerates from the 10 m/s spawn towards 20
+
+
+def test_the_names_agree_across_layers():
+    from skylane.agents.commands import Baseline, Transport
+    from skylane.baselines import TRANSPORTS
+    from skylane.experiments import grid
+
+    assert tuple(b.value for b in Baseline) == POLICIES == grid.BASELINES
+    assert tuple(t.value for t in Transport) == TRANSPORTS == grid.TRANSPORTS

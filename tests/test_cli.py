@@ -62,5 +62,6 @@ def test_bench_quick_reports_every_figure():
         "single_agent_steps_per_s",
         "memory_mb_per_env",
         "learner_updates_per_s",
+        "oracle_eval_fraction",
     ):
         assert figures[key] > 0

@@ -124,3 +124,67 @@ def test_claims_without_data_are_inconclusive():
 def test_cell_columns_are_the_tidy_keys():
     cell = Cell("sdb", 10.0, 15, 2, 0, 3)
     assert cell.columns() == {"cell": cell.key, "algo": "sdb", "target_speed": 10.0, "n_bs": 15, "seed": 2}
+
+
+def _row(algo, seed, episode, n_bs=15, v=10.0, **metrics):
+    return {"algo": algo, "target_speed": v, "n_bs": n_bs, "seed": seed, "episode": episode, **metrics}
+
+
+def test_bound_values_use_own_trajectories_or_the_proxy_in_the_same_episodes():
+    evals = [
+        _row(
+            "a3@vmax",
+            s,
+            e,
+            comm_return=4.0,
+            comm_oracle=8.0 + e,
+            comm_optimality=4.0 / (8.0 + e),
+            min_ho_rate=0.05,
+        )
+        for s in range(3)
+        for e in range(2)
+    ]
+    evals += [
+        _row("bddqn", s, e, comm_return=2.0 + s) for s in range(3) for e in range(2)
+    ]  # no bounds of its own
+    evals += [
+        _row("sdb", s, e, comm_return=3.0, comm_oracle=10.0, comm_optimality=0.3)
+        for s in range(3)
+        for e in (0, 1)
+    ]
+    train = [_row("bddqn", s, 0, comm_return=1.0) for s in range(3)]
+    results = Results(train, evals)
+    share, source = results.bound_values("comm_optimality", "bddqn", 10.0, 15)
+    assert source == "a3@vmax"
+    # per episode: BDDQN's comm return over A3@vmax's optimum in that episode, then the mean over episodes
+    np.testing.assert_allclose(share.values, [np.mean([(2.0 + s) / 8.0, (2.0 + s) / 9.0]) for s in range(3)])
+    floor, source = results.bound_values("min_ho_rate", "bddqn", 10.0, 15)
+    assert source == "a3@vmax" and floor.values.tolist() == [0.05] * 3
+    own, source = results.bound_values("comm_optimality", "sdb", 10.0, 15)
+    assert source == "own" and own.values.tolist() == [0.3] * 3
+
+
+def test_feasibility_names_a_claim_the_model_rules_out():
+    from skylane.experiments.feasibility import feasibility
+
+    evals, train = [], []
+    for s in range(4):
+        for n in (5, 15, 25):
+            # a floor of 5% at the learned agents' speed; an optimum falling with the BS count
+            evals.append(
+                _row("a3@vmax", s, 0, n, comm_return=20.0 / n, comm_oracle=25.0 / n, min_ho_rate=0.05)
+            )
+            evals.append(_row("sdb", s, 0, n, comm_return=15.0 / n, ho_rate=0.2, comm_oracle=30.0 / n))
+            evals.append(_row("bddqn", s, 0, n, comm_return=10.0 / n, ho_rate=0.3, mean_speed=19.8))
+            train.append(_row("bddqn", s, 0, n, ho_rate=0.3))
+        evals.append(_row("a3@vmax", s, 0, 15, 20.0, min_ho_rate=0.05, transport_return=39.9))
+        evals.append(_row("bddqn", s, 0, 15, 20.0, ho_rate=0.3))
+        train.append(_row("bddqn", s, 0, 15, 20.0, ho_rate=0.3))
+    lines = {f.number: f for f in feasibility(Results(train, evals), (5, 15, 25))}
+    assert lines[1].verdict == "infeasible for any policy at the learned agents' speed"
+    assert "a3@vmax trajectories" in lines[1].why and "5%" in lines[1].why
+    assert lines[6].verdict == "infeasible at the optimum"
+    assert (
+        lines[3].verdict == "feasible"
+    )  # the oracle at v_max beats SDB's comm return, the floor its HO rate
+    assert set(lines) == set(range(1, 8)) and all(f.why for f in lines.values())

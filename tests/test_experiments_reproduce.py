@@ -20,14 +20,16 @@ from skylane.experiments.reproduce import FULL, QUICK, Budget, reproduce, reprod
 from skylane.experiments.store import ResultStore, read_rows
 from skylane.experiments.sweep import run_sweep
 
-PANELS = [f"fig{f}{p}" for f in (3, 4, 5) for p in "abc"]
+PANELS = [f"fig{f}{p}" for f in (3, 4, 5) for p in "abc"] + ["bounds_a", "bounds_b"]
 
 
 def test_reproduce_cells_cover_the_three_figures_once():
     cells = reproduce_cells(Budget("t", episodes=5, seeds=2, eval_episodes=3, smooth_window=2))
     # Fig. 3: {bdqn, bddqn} x {10, 20} at 15 BSs; Fig. 4 adds ddqn and sdb at (10, 15); Fig. 5 adds {bdqn,
-    # bddqn, sdb} at 5, 10, 20, 25 BSs: 4 + 2 + 3 * 4 = 18 configurations, x 2 seeds
-    assert len(cells) == 18 * 2 and len({c.key for c in cells}) == len(cells)
+    # bddqn, sdb} at 5, 10, 20, 25 BSs: 4 + 2 + 3 * 4 = 18 configurations; the bounds add {a3, a3@vmax} at v = 10
+    # and every BS count, and a3@vmax at (20, 15): 18 + 2 * 5 + 1 = 29, x 2 seeds
+    assert len(cells) == 29 * 2 and len({c.key for c in cells}) == len(cells)
+    assert {c.algo for c in cells if not c.learned} == {"sdb", "a3", "a3@vmax"}
     assert sum(c.learned for c in cells) == (4 + 1 + 2 * 4) * 2
     assert FULL.episodes == 2000 and FULL.seeds == 5 and QUICK.seeds >= 3
 
@@ -50,6 +52,15 @@ def test_reproduce_writes_every_panel_and_the_report(tmp_path):
     text = report.read_text()
     assert "skylane reproduce --test" in text and "| 7 |" in text and "figures/fig4a.png" in text
     assert "## Measured values" in text and "| sdb | 10 | 25 | 3 |" in text
+    # every claim has its feasibility line; the learned agents' bounds come from A3@vmax's trajectories (dagger)
+    allows = text.split("## What the model allows")[1].split("## Measured values")[0]
+    assert all(f"\n| {i} |" in allows for i in range(1, 8))
+    assert (
+        "**infeasible for any policy at the learned agents' speed**" not in allows
+    )  # the fake floor is 0.4%
+    assert (
+        "| bddqn | 10 | 15 | 3 |" in text and " †" in text.split("| bddqn | 10 | 15 | 3 |")[1].splitlines()[0]
+    )
     meta = json.loads((tmp_path / "reproduce.json").read_text())
     assert meta["budget"]["episodes"] == 12 and meta["cells"] == len(sweep.ran) and meta["wall_s"] > 0
 
@@ -72,9 +83,10 @@ def test_report_only_draws_a_partial_report_from_the_finished_cells(tmp_path):
     assert f"the other {len(cells) - len(finished)} cells have not run yet" in text
     assert f"> **Partial report**: {len(finished)} of {len(cells)} cells are done" in text
     # two seeds per group are below the report's minimum of three: no claim can hold or fail yet
+    claims_table = text.split("## Claims")[1].split("What each claim measures")[0]
     verdicts = [
         line.rsplit("|", 2)[-2].strip()
-        for line in text.splitlines()
+        for line in claims_table.splitlines()
         if line[:4] in {f"| {i} " for i in range(1, 8)}
     ]
     assert verdicts == ["**inconclusive at this budget**"] * 7
@@ -184,6 +196,18 @@ def _check_real_sweep(report, out):
     # the cells ran in other processes than this one
     hosts = {store.read_result(cells[a])["host"].rsplit(":", 1)[1] for a in ("bddqn", "sdb")}
     assert str(os.getpid()) not in hosts
+    # a learned cell keeps its greedy policy beside result.json: small, and it re-evaluates to the same rows
+    from skylane.agents import evaluate, load_policy
+
+    policy_file = store.cell_dir(cells["bddqn"]) / "policy.pt"
+    assert policy_file.is_file() and policy_file.stat().st_size < 1_000_000
+    assert not (store.cell_dir(cells["sdb"]) / "policy.pt").exists()
+    cell = cells["bddqn"]
+    again = evaluate(cell.config(), load_policy(policy_file), cell.eval_episodes, seed=cell.eval_seed).rows
+    kept = store.cell_rows(cell, "eval")
+    for row, new in zip(kept, again, strict=True):
+        assert row["comm_return"] == pytest.approx(new["comm_return"], rel=1e-12)
+        assert row["comm_oracle"] == pytest.approx(new["comm_oracle"], rel=1e-12)
 
 
 @pytest.mark.slow

@@ -28,10 +28,11 @@ def _single_thread() -> Iterator[None]:
 
 
 def run_all(quick: bool = False, progress: bool = True) -> dict[str, Any]:
-    """Radio links/s, traffic vehicle-substeps/s, env agent-steps/s (batched and single), memory, learner updates/s."""
+    """Radio links/s, traffic vehicle-substeps/s, env agent-steps/s (batched and single), memory, learner updates/s,
+    the oracle's share of an evaluation."""
     from rich.console import Console
 
-    from skylane.agents.benchmark import measure_learner
+    from skylane.agents.benchmark import measure_learner, measure_oracle
     from skylane.env.benchmark import measure_batched, measure_memory, measure_single
     from skylane.radio.benchmark import measure_radio
     from skylane.traffic.benchmark import measure_traffic
@@ -44,6 +45,7 @@ def run_all(quick: bool = False, progress: bool = True) -> dict[str, Any]:
         ("env (single, PettingZoo)", lambda: measure_single(slots=200 if quick else 4000)),
         ("memory", lambda: measure_memory(n_envs=64 if quick else 1024)),
         ("learner", lambda: measure_learner(updates=100 if quick else 2000)),
+        ("oracle", lambda: measure_oracle(episodes=8 if quick else 64, repeats=1 if quick else 15)),
     ]
     results: dict[str, Any] = {}
     with _single_thread():

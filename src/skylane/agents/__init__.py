@@ -3,7 +3,7 @@ checkpoints and evaluation.
 
 - :func:`train` trains ``config.agent.algo`` on the batched env core and writes metrics, TensorBoard logs, the
   resolved config and resumable checkpoints;
-- :func:`load_policy` gives a checkpoint's greedy policy;
+- :func:`load_policy` gives a checkpoint's greedy policy, :func:`save_policy` writes it alone (weights only);
 - :func:`evaluate` runs any policy (learned or skylane.baselines) on evaluation episodes never used in
   training.
 """
@@ -19,6 +19,7 @@ _EXPORTS = {
     "evaluate": "skylane.agents.evaluation",
     "evaluation_seed": "skylane.agents.evaluation",
     "load_policy": "skylane.agents.evaluation",
+    "save_policy": "skylane.agents.evaluation",
     "Learner": "skylane.agents.learner",
     "TrainingRun": "skylane.agents.training",
     "TrainResult": "skylane.agents.training",
@@ -44,5 +45,6 @@ __all__ = [
     "evaluate",
     "evaluation_seed",
     "load_policy",
+    "save_policy",
     "train",
 ]

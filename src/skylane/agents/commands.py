@@ -21,11 +21,21 @@ class Algo(str, Enum):
     ddqn = "ddqn"
 
 
-class Baseline(str, Enum):
+class Baseline(
+    str, Enum
+):  # skylane.baselines.POLICIES (a test keeps them equal; importing it here costs numba)
     sdb = "sdb"
     max_sir = "max-sir"
     a3 = "a3"
+    sticky = "sticky"
     greedy_wr = "greedy-wr"
+    random = "random"
+
+
+class Transport(str, Enum):  # skylane.baselines.TRANSPORTS
+    autopilot = "autopilot"
+    vmax = "vmax"
+    idle = "idle"
     random = "random"
 
 
@@ -90,6 +100,13 @@ def train_command(
 def evaluate_command(
     checkpoint: Annotated[Path | None, typer.Option(help="a training checkpoint (its greedy policy)")] = None,
     policy: Annotated[Baseline | None, typer.Option(help="a rule-based baseline instead")] = None,
+    transport: Annotated[
+        Transport | None,
+        typer.Option(
+            help="the baseline's transport rule: autopilot (IDM + MOBIL at the target speed; the default), vmax "
+            "(the autopilot at v_max, the learned agents' speed), idle, random"
+        ),
+    ] = None,
     episodes: Annotated[int, typer.Option(min=1, help="evaluation episodes")] = 100,
     seed: Annotated[int, typer.Option(min=0, help="evaluation seed (episodes never used in training)")] = 0,
     as_json: Annotated[bool, typer.Option("--json", help="print one JSON object")] = False,
@@ -100,9 +117,12 @@ def evaluate_command(
     target_speed: Annotated[float | None, typer.Option(help="override the target speed v, m/s")] = None,
     n_bs: Annotated[int | None, typer.Option(help="override the number of base stations")] = None,
 ) -> None:
-    """Evaluate a checkpoint's greedy policy or a baseline and print SPEC.md section 8's metrics."""
+    """Evaluate a checkpoint's greedy policy or a baseline and print SPEC.md section 8's metrics, with the bounds of
+    skylane.oracle on the same trajectories (comm_oracle, comm_optimality, min_ho_rate)."""
     if (checkpoint is None) == (policy is None):
         _fail("give exactly one of --checkpoint PATH or --policy NAME")
+    if transport is not None and policy is None:
+        _fail("--transport is a rule baseline's option: give it with --policy NAME")
     from skylane.agents.checkpoint import CheckpointError
     from skylane.agents.evaluation import evaluate, load_policy
 
@@ -123,8 +143,8 @@ def evaluate_command(
         from skylane.baselines import make_policy
 
         cfg = _scenario(config, overrides)
-        agent = make_policy(policy.value, cfg, seed=seed)
-        name = policy.value
+        agent = make_policy(policy.value, cfg, seed=seed, transport=transport.value if transport else None)
+        name = policy.value if transport is None else f"{policy.value}@{transport.value}"
     try:
         result = evaluate(cfg, agent, episodes, seed)
     except ValueError as err:

@@ -24,17 +24,35 @@ from typing import Any, Protocol
 import numpy as np
 import torch
 
-from skylane.agents.checkpoint import CheckpointError, load_checkpoint
+from skylane.agents.checkpoint import (
+    CheckpointError,
+    architecture,
+    fingerprint,
+    load_checkpoint,
+    save_checkpoint,
+)
 from skylane.agents.learner import Learner
 from skylane.config import SkylaneConfig, from_dict
 
-__all__ = ["EVAL_BATCH", "EvalResult", "GreedyPolicy", "Policy", "evaluate", "evaluation_seed", "load_policy"]
+__all__ = [
+    "EVAL_BATCH",
+    "EvalResult",
+    "GreedyPolicy",
+    "Policy",
+    "evaluate",
+    "evaluation_seed",
+    "load_policy",
+    "save_policy",
+]
 
 EVAL_BATCH = 32  # env copies per evaluation chunk
 _EVAL_STREAM = 0xE7A1_5EED  # SeedSequence entropy word of evaluation seeds
+# the bounds of skylane.oracle on the trajectories the policy flew (see _Trajectories)
+BOUND_KEYS = ("comm_oracle", "comm_optimality", "min_ho_rate", "oracle_exact")
 SUMMARY_KEYS = (
     "transport_return", "comm_return", "total_return", "handovers", "ho_rate", "ping_pongs", "link_failures",
     "outage", "collisions", "collision_rate", "mean_speed", "mean_rate_mbps", "mean_sir_db", "length",
+    *BOUND_KEYS,
 )  # fmt: skip
 
 
@@ -76,8 +94,26 @@ class GreedyPolicy:
         return self.learner.layout.to_env(branch_actions).cpu().numpy().reshape(n_envs, n_uavs, 2), None
 
 
+def save_policy(policy: GreedyPolicy, path: str | Path) -> Path:
+    """Write the greedy policy alone (the online network's weights, the config and architecture; no optimiser,
+    target net or replay: about 0.7 MB at the paper's sizes) in the checkpoint format, atomically.
+
+    :func:`load_policy` reads it like a training checkpoint, so a finished sweep cell can be re-evaluated without
+    retraining.
+    """
+    arch = architecture(policy.config.agent, policy.obs_dim, policy.action_dims)
+    state = {
+        "architecture": arch,
+        "architecture_fingerprint": fingerprint(arch),
+        "config": policy.config.to_dict(),
+        "learner": {"online": policy.learner.online.state_dict()},
+    }
+    return save_checkpoint(state, path)
+
+
 def load_policy(checkpoint_path: str | Path, device: str | torch.device = "cpu") -> GreedyPolicy:
-    """The greedy policy of a training checkpoint (``policy.config`` is the config it was trained under)."""
+    """The greedy policy of a training checkpoint or a :func:`save_policy` file (``policy.config`` is the config
+    it was trained under)."""
     state = load_checkpoint(checkpoint_path, map_location=device)
     config = from_dict(SkylaneConfig, state["config"])
     arch = state["architecture"]
@@ -101,6 +137,49 @@ class EvalResult:
     summary: dict[str, Any] = field(default_factory=dict)
 
 
+class _Trajectories:
+    """What each UAV observed slot by slot during one evaluation chunk: the input of skylane.oracle.
+
+    Only each env copy's first episode counts (the core auto-resets the others), so a copy's slots after its
+    episode ended are recorded as not flying.
+    """
+
+    def __init__(self, core: Any, slots: int) -> None:
+        E, U = core.n_envs, core.n_uavs
+        self.slots = 0
+        self.cand = np.empty((slots, E, U, core.n_rf), dtype=np.int64)
+        self.sir_db = np.empty((slots, E, U, core.n_rf))
+        self.alive = np.empty((slots, E, U), dtype=bool)
+        self._rows = (np.arange(E * U) * core.n_bs).reshape(E, U, 1)  # flat index of link (e, k, BS 0)
+
+    def record(self, core: Any, counted: np.ndarray) -> None:
+        """The candidate lists, their SIR and who is flying, as the core shows them before its step."""
+        t = self.slots
+        self.cand[t] = core.cand
+        self.sir_db[t] = core.sir_db.reshape(-1)[
+            self._rows + np.maximum(core.cand, 0)
+        ]  # padding: read, unused
+        np.logical_and(core.alive, counted[:, None], out=self.alive[t])
+        self.slots += 1
+
+    def bounds(self, config: SkylaneConfig) -> list[dict[str, Any]]:
+        """Per env copy: the oracle's comm return (per-UAV mean, as ``comm_return``) and the fewest handovers per
+        UAV per slot (as ``ho_rate``); exact where no BS can overflow, else an upper bound."""
+        from skylane.oracle import best_comm_return, fewest_handovers
+
+        T = self.slots
+        cand, alive = self.cand[:T], self.alive[:T]
+        best, _ = best_comm_return(cand, self.sir_db[:T], alive, config.reward.sir_ref_db, config.reward.w3)
+        fewest = fewest_handovers(cand, alive)
+        exact = config.uavs.n_uavs <= config.association.quota
+        oracle = best.mean(axis=1).tolist()
+        min_rate = (fewest.sum(axis=1) / np.maximum(alive.sum(axis=(0, 2)), 1)).tolist()
+        return [
+            {"comm_oracle": c, "min_ho_rate": m, "oracle_exact": exact}
+            for c, m in zip(oracle, min_rate, strict=True)
+        ]
+
+
 def _default_core(config: SkylaneConfig, n_envs: int) -> Any:
     from skylane.env.core import AerialHighwayCore
 
@@ -114,9 +193,15 @@ def evaluate(
     seed: int,
     *,
     core_factory: Callable[[SkylaneConfig, int], Any] | None = None,
+    bounds: bool = True,
 ) -> EvalResult:
-    """Run ``policy`` for ``episodes`` evaluation episodes of scenario ``config`` from evaluation seed
-    ``seed``."""
+    """Run ``policy`` for ``episodes`` evaluation episodes of scenario ``config`` from evaluation seed ``seed``.
+
+    With ``bounds`` each row also carries skylane.oracle's bounds on the trajectories the policy flew:
+    ``comm_oracle`` (the best comm return of any association on them), ``comm_optimality`` = comm_return /
+    comm_oracle, ``min_ho_rate`` (the fewest handovers per UAV per slot that keep every UAV served whenever it has a
+    candidate) and ``oracle_exact`` (False where a BS can overflow: the oracle is then an upper bound).
+    """
     if episodes < 1:
         raise ValueError(f"episodes = {episodes} is invalid: allowed >= 1")
     make_core = core_factory or _default_core
@@ -127,19 +212,28 @@ def evaluate(
             n_envs = min(EVAL_BATCH, episodes - chunk * EVAL_BATCH)
             core = cores.setdefault(n_envs, make_core(config, n_envs))
             finished: list[dict[str, Any] | None] = [None] * n_envs
+            trajectories = _Trajectories(core, config.episode.duration) if bounds else None
             obs, mask = core.reset(evaluation_seed(seed, chunk))
-            while any(f is None for f in finished):
+            counted = np.ones(n_envs, dtype=bool)  # the env copy is still in its first episode
+            while counted.any():
+                if trajectories is not None:
+                    trajectories.record(core, counted)
                 actions, autopilot = policy.act(core, obs, mask)
                 res = core.step(actions, autopilot)
                 # an env copy that finished is auto-reset by the core: only its first episode counts
                 for e, metrics in zip(np.flatnonzero(res.episode_done), res.episodes, strict=True):
                     if finished[e] is None:
                         finished[e] = metrics
+                        counted[e] = False
                 obs, mask = res.obs, res.mask
-            for e, metrics in enumerate(finished):
+            oracle = trajectories.bounds(config) if trajectories is not None else [{}] * n_envs
+            for e, (metrics, bound) in enumerate(zip(finished, oracle, strict=True)):
                 assert metrics is not None
-                row = {"episode": chunk * EVAL_BATCH + e, "seed": seed, **metrics}
+                row = {"episode": chunk * EVAL_BATCH + e, "seed": seed, **metrics, **bound}
                 row["total_return"] = row["transport_return"] + row["comm_return"]
+                if bound:
+                    best = bound["comm_oracle"]
+                    row["comm_optimality"] = row["comm_return"] / best if best > 0 else float("nan")
                 rows.append(row)
     return EvalResult(rows, summarise(rows))
 
@@ -149,6 +243,10 @@ def summarise(rows: list[dict[str, Any]]) -> dict[str, Any]:
     never-connected episode), plus ``episodes``."""
     summary: dict[str, Any] = {}
     for key in SUMMARY_KEYS:
+        if key == "oracle_exact":  # a flag, not a metric: exact only if exact in every episode
+            if any(key in row for row in rows):
+                summary[key] = all(bool(row.get(key)) for row in rows)
+            continue
         values = np.array([row[key] for row in rows if key in row], dtype=np.float64)
         if len(values):
             finite = values[~np.isnan(values)]

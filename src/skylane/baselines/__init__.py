@@ -9,8 +9,15 @@ geometry (``core.sir_db``, ``core.d3d_m``) and the BS loads (``core.load``).
 - ``max-sir``: the strongest vacant candidate (strongest cell);
 - ``a3``: 3GPP event A3: hand over to the strongest candidate only when it beats the serving cell by the hysteresis
   (3 dB) for ``time_to_trigger`` consecutive slots (1);
+- ``sticky``: stay on the serving BS while it is a candidate, else the strongest vacant one (the fewest handovers a
+  memoryless rule can make);
 - ``greedy-wr``: always candidate 0, the best weighted rate of Eq. 11;
 - ``random``: a random valid candidate and a random meta-action.
+
+Transport rules (``NAME@TRANSPORT`` names a combination, e.g. ``a3@vmax``): ``autopilot`` (the default: IDM + MOBIL
+at the UAV's own set-point, the target speed v it spawned with), ``vmax`` (the same autopilot with its set-point at
+v_max: the speed the learned agents fly at, so that rules and learned agents can be compared at equal transport),
+``idle`` and ``random`` (meta-actions).
 """
 
 from __future__ import annotations
@@ -21,9 +28,10 @@ import numpy as np
 
 from skylane.association.candidates import NO_BS
 
-__all__ = ["POLICIES", "A3Policy", "RulePolicy", "make_policy"]
+__all__ = ["POLICIES", "TRANSPORTS", "A3Policy", "RulePolicy", "make_policy", "split_name"]
 
 IDLE = 1  # highway-env's DiscreteMetaAction IDLE
+TRANSPORTS = ("autopilot", "vmax", "idle", "random")
 
 
 def _candidate_values(core, table: np.ndarray) -> np.ndarray:
@@ -57,9 +65,19 @@ def greedy_wr(core) -> np.ndarray:
     return np.zeros((core.n_envs, core.n_uavs), dtype=np.int64)
 
 
+def _serving_slot(core) -> np.ndarray:
+    """[E, U, n_rf]: the candidate slot of the serving BS (none for a disconnected UAV: padding is no BS)."""
+    return (core.cand == core.serving[..., None]) & (core.cand != NO_BS)
+
+
+def sticky(core) -> np.ndarray:
+    serving_slot = _serving_slot(core)
+    return np.where(serving_slot.any(axis=2), np.argmax(serving_slot, axis=2), strongest_vacant(core))
+
+
 @dataclass
 class RulePolicy:
-    """An association rule with a transport rule ("autopilot": IDM + MOBIL; "idle"; "random")."""
+    """An association rule with a transport rule (``TRANSPORTS``, see the module docstring)."""
 
     association: str
     transport: str = "autopilot"
@@ -71,8 +89,8 @@ class RulePolicy:
             raise ValueError(
                 f"association rule {self.association!r} is unknown: allowed {sorted(_ASSOCIATION)}"
             )
-        if self.transport not in ("autopilot", "idle", "random"):
-            raise ValueError(f"transport rule {self.transport!r} is unknown: allowed autopilot, idle, random")
+        if self.transport not in TRANSPORTS:
+            raise ValueError(f"transport rule {self.transport!r} is unknown: allowed {', '.join(TRANSPORTS)}")
         self.rng = np.random.default_rng(self.seed)
 
     def tele(self, core, mask: np.ndarray) -> np.ndarray:
@@ -83,13 +101,18 @@ class RulePolicy:
         return _ASSOCIATION[self.association](core)
 
     def act(self, core, obs: np.ndarray, mask: np.ndarray) -> tuple[np.ndarray, np.ndarray | None]:
-        actions = np.empty((core.n_envs, core.n_uavs, 2), dtype=np.int64)
+        shape = (core.n_envs, core.n_uavs)
+        actions = np.empty((*shape, 2), dtype=np.int64)
         actions[..., 1] = self.tele(core, mask)
         if self.transport == "random":
-            actions[..., 0] = self.rng.integers(0, 5, size=(core.n_envs, core.n_uavs))
+            actions[..., 0] = self.rng.integers(0, 5, size=shape)
         else:
             actions[..., 0] = IDLE
-        autopilot = np.ones((core.n_envs, core.n_uavs), dtype=bool) if self.transport == "autopilot" else None
+        autopilot = None
+        if self.transport == "autopilot":
+            autopilot = np.ones(shape, dtype=bool)
+        elif self.transport == "vmax":  # the core's autopilot at these set-points (m/s)
+            autopilot = np.full(shape, core.config.uavs.v_max)
         return actions, autopilot
 
 
@@ -117,7 +140,7 @@ class A3Policy(RulePolicy):
         best = strongest_vacant(core)
         best_bs = np.take_along_axis(core.cand, best[..., None], axis=2)[..., 0]
         best_sir = np.take_along_axis(sir, best[..., None], axis=2)[..., 0]
-        serving_slot = core.cand == core.serving[..., None]
+        serving_slot = _serving_slot(core)
         has_serving = serving_slot.any(axis=2)
         serving_sir = np.where(serving_slot, sir, -np.inf).max(axis=2)
 
@@ -137,19 +160,35 @@ _ASSOCIATION = {
     "sdb": nearest_vacant,
     "max-sir": strongest_vacant,
     "greedy-wr": greedy_wr,
+    "sticky": sticky,
     "random": None,
     "a3": None,
 }
 
-POLICIES = ("sdb", "max-sir", "a3", "greedy-wr", "random")
+POLICIES = ("sdb", "max-sir", "a3", "sticky", "greedy-wr", "random")
 
 
-def make_policy(name: str, config=None, seed: int = 0) -> RulePolicy:
-    """The named baseline (``POLICIES``); ``random`` flies random meta-actions, the others use the autopilot."""
-    if name == "a3":
-        return A3Policy(seed=seed)
-    if name == "random":
-        return RulePolicy("random", transport="random", seed=seed)
-    if name not in POLICIES:
-        raise ValueError(f"policy {name!r} is unknown: allowed {', '.join(POLICIES)}")
-    return RulePolicy(name, seed=seed)
+def split_name(name: str) -> tuple[str, str | None]:
+    """``"a3@vmax"`` -> ("a3", "vmax"); ``"sdb"`` -> ("sdb", None). Raises ValueError on an unknown part."""
+    rule, _, transport = name.partition("@")
+    if rule not in POLICIES:
+        raise ValueError(f"policy {rule!r} is unknown: allowed {', '.join(POLICIES)}")
+    if transport and transport not in TRANSPORTS:
+        raise ValueError(
+            f"transport rule {transport!r} of policy {name!r} is unknown: allowed {', '.join(TRANSPORTS)}"
+        )
+    return rule, transport or None
+
+
+def make_policy(name: str, config=None, seed: int = 0, transport: str | None = None) -> RulePolicy:
+    """The named baseline (``POLICIES``, optionally ``NAME@TRANSPORT``); ``transport`` overrides the rule's default
+    (``random`` flies random meta-actions, the others the autopilot)."""
+    rule, named = split_name(name)
+    if named and transport and named != transport:
+        raise ValueError(
+            f"policy {name!r} names transport {named!r}, but transport {transport!r} was asked for"
+        )
+    transport = transport or named or ("random" if rule == "random" else "autopilot")
+    if rule == "a3":
+        return A3Policy(transport=transport, seed=seed)
+    return RulePolicy(rule, transport=transport, seed=seed)

@@ -231,7 +231,12 @@ class AerialHighwayCore:
 
     # ------------------------------------------------------------------------------------------------------ step
     def step(self, actions: np.ndarray, autopilot: np.ndarray | None = None) -> StepResult:
-        """Advance every env copy by one slot. ``actions`` int [E, U, 2] = (meta-action, candidate index)."""
+        """Advance every env copy by one slot. ``actions`` int [E, U, 2] = (meta-action, candidate index).
+
+        ``autopilot`` [E, U] flies UAVs with IDM + MOBIL instead of their meta-actions (skylane.traffic): bool (at
+        each UAV's own set-point, the target speed it spawned with) or float (at these set-points in m/s; NaN: not
+        on autopilot). None: every UAV flies its meta-actions.
+        """
         if not self.rngs:
             raise RuntimeError("call reset() before step()")
         actions = check_actions(actions, self.alive, self.action_dims)
@@ -259,7 +264,7 @@ class AerialHighwayCore:
         # 3. transport: meta-actions at the first substep, then the slot's physics
         meta = np.full((E, self.n_vehicles), -1, dtype=np.int64)
         meta[:, :U] = np.where(valid, actions[..., 0], -1)
-        self.traffic.autopilot[:, :U] = False if autopilot is None else (np.asarray(autopilot, bool) & valid)
+        self.traffic.autopilot[:, :U] = self._autopilot(autopilot, valid)
         apply_meta_actions(self.traffic, self.traffic_params, meta)
         crashed_now = step_slot(self.traffic, self.traffic_params)
 
@@ -297,6 +302,18 @@ class AerialHighwayCore:
             obs, mask, next_obs, next_mask, r_tran, r_tele, terminated, truncated, valid, done, episodes,
             serving, handover,
         )  # fmt: skip
+
+    def _autopilot(self, autopilot: np.ndarray | None, valid: np.ndarray) -> np.ndarray | bool:
+        """Which UAVs the autopilot flies this slot; float set-points become their target speeds."""
+        if autopilot is None:
+            return False
+        autopilot = np.asarray(autopilot)
+        if autopilot.dtype.kind != "f":
+            return autopilot.astype(bool) & valid
+        on = ~np.isnan(autopilot) & valid
+        target = self.traffic.target_speed[:, : self.n_uavs]  # a view: the assignment writes the state
+        target[on] = autopilot[on]
+        return on
 
     def _service_order(self) -> np.ndarray:
         if self.n_uavs <= self.config.association.quota:  # no BS can overflow: the order cannot matter

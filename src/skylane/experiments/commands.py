@@ -55,7 +55,10 @@ def sweep_command(
     config: Annotated[Path | None, typer.Option(help="base skylane config TOML (default: SPEC.md)")] = None,
     algo: Annotated[
         list[str] | None,
-        typer.Option(help="algorithm (repeatable): bdqn, bddqn, ddqn, sdb, max-sir, a3, greedy-wr, random"),
+        typer.Option(
+            help="algorithm (repeatable): bdqn, bddqn, ddqn, sdb, max-sir, a3, sticky, greedy-wr, random; a baseline "
+            "may name its transport rule, e.g. a3@vmax (the autopilot at v_max)"
+        ),
     ] = None,
     speed: Annotated[list[float] | None, typer.Option(help="target speed v in m/s (repeatable)")] = None,
     n_bs: Annotated[list[int] | None, typer.Option("--n-bs", help="number of BSs (repeatable)")] = None,
@@ -154,6 +157,13 @@ def reproduce_command(
         bool,
         typer.Option(help="run nothing: draw the figures and REPORT.md from the cells finished so far"),
     ] = False,
+    reevaluate: Annotated[
+        bool,
+        typer.Option(
+            help="evaluate finished cells again where their evaluation predates the oracle's bounds (rule cells, "
+            "and learned cells with their policy.pt), checking that their metrics come out again"
+        ),
+    ] = False,
 ):
     """Re-run the paper's Fig. 3, 4 and 5 experiments, draw every panel and write OUT/REPORT.md, which says
     claim by claim (SPEC.md section 9) whether it holds. Re-running the same command resumes it;
@@ -178,6 +188,8 @@ def reproduce_command(
             executor = make_executor(backend, workers=workers, address=address)
         except (RuntimeError, ValueError) as err:
             _fail(str(err))
+    from skylane.experiments.runner import ReevaluationError
+
     with _resumable(out):
         try:
             sweep, report = reproduce(
@@ -188,7 +200,10 @@ def reproduce_command(
                 command=_command_line(),
                 retry_failed=retry_failed,
                 report_only=report_only,
+                reevaluate=reevaluate,
             )
+        except ReevaluationError as err:
+            _fail(str(err), code=1)
         finally:
             if executor is not None:
                 executor.close()

@@ -22,13 +22,20 @@ from pathlib import Path
 import numpy as np
 
 from skylane.experiments.reproduce import Experiment, Panel
-from skylane.experiments.results import Results
+from skylane.experiments.results import BOUND_METRICS, Results
 from skylane.experiments.stats import bootstrap_band, bootstrap_ci, moving_average
 
 __all__ = ["draw_panel", "write_figures"]
 
 STATISTIC = "iqm"
-COLORS = {"bdqn": "tab:blue", "bddqn": "tab:orange", "ddqn": "tab:green", "sdb": "tab:gray"}
+COLORS = {
+    "bdqn": "tab:blue",
+    "bddqn": "tab:orange",
+    "ddqn": "tab:green",
+    "sdb": "tab:gray",
+    "a3": "tab:red",
+    "a3@vmax": "tab:purple",
+}
 STYLES = {10.0: "-", 20.0: "--"}
 SINGLE_ALGO_COLORS = ("tab:red", "tab:purple", "tab:brown", "tab:olive")
 
@@ -69,8 +76,7 @@ def _curve_panel(ax, results: Results, panel: Panel, window: int) -> None:
         )
         ax.fill_between(x, lo, hi, color=color, alpha=0.2, linewidth=0)
         drawn = True
-    if panel.hline is not None:
-        ax.axhline(panel.hline, color="k", lw=0.8, ls=":", label=f"{panel.hline:g} (the paper's bound)")
+    _hline(ax, panel)
     ax.set_xlabel(f"training episode (moving average over {window})")
     if drawn:
         ax.legend(fontsize=7)
@@ -78,9 +84,24 @@ def _curve_panel(ax, results: Results, panel: Panel, window: int) -> None:
         _no_data(ax)
 
 
-def _bars(ax, groups: Sequence[tuple[str, str, np.ndarray]], positions: np.ndarray, width: float) -> bool:
+def _hline(ax, panel: Panel) -> None:
+    if panel.hline is not None:
+        ax.axhline(panel.hline, color="k", lw=0.8, ls=":", label=f"{panel.hline:g} ({panel.hline_label})")
+
+
+def _bars(
+    ax,
+    groups: Sequence[tuple[str, str, np.ndarray]],
+    positions: np.ndarray,
+    width: float,
+    floors: Sequence[np.ndarray] | None = None,
+) -> bool:
+    """Bars with CIs and per-seed dots; ``floors`` (per group, per seed): a bound drawn as a black tick."""
     drawn = False
-    for (label, algo, values), x in zip(groups, positions, strict=True):
+    for k, ((label, algo, values), x) in enumerate(zip(groups, positions, strict=True)):
+        if floors is not None and floors[k].size:
+            floor = bootstrap_ci(floors[k], STATISTIC).point
+            ax.plot([x - width / 2, x + width / 2], [floor, floor], "k-", lw=2, zorder=3)
         if values.size == 0:
             continue
         ci = bootstrap_ci(values, STATISTIC)
@@ -104,19 +125,40 @@ def _bar_panel(ax, results: Results, panel: Panel) -> None:
     ax.set_xticks(x, [g[0] for g in groups])
 
 
+def _values(results: Results, metric: str, s, n_bs: int) -> tuple[np.ndarray, str]:
+    """Per-seed values of a series at ``n_bs``, and whose trajectories a bound was taken on ("own" otherwise)."""
+    if metric in BOUND_METRICS:
+        seed_values, source = results.bound_values(metric, s.algo, s.target_speed, n_bs)
+        return seed_values.values, source
+    return results.eval_values(metric, s.algo, s.target_speed, n_bs).values, "own"
+
+
 def _by_n_bs_panel(ax, results: Results, panel: Panel, n_bs_values: Sequence[int]) -> None:
     width = 0.8 / len(panel.series)
     drawn = False
     for k, s in enumerate(panel.series):
-        values = [results.eval_values(panel.metric, s.algo, s.target_speed, n).values for n in n_bs_values]
+        values, sources = zip(*(_values(results, panel.metric, s, n) for n in n_bs_values), strict=True)
+        floors = None
+        if panel.floor_metric:
+            floors, floor_sources = zip(
+                *(_values(results, panel.floor_metric, s, n) for n in n_bs_values), strict=True
+            )
+            sources += floor_sources
+        borrowed = sorted({src for src in sources if src != "own"})
+        label = s.label + (f" (bound on {', '.join(borrowed)} trajectories)" if borrowed else "")
         # one legend entry per series, on its first BS count with data (a partial run may lack the others)
         first = next((i for i, v in enumerate(values) if v.size), -1)
-        groups = [(s.label if i == first else "_", s.algo, v) for i, v in enumerate(values)]
+        groups = [(label if i == first else "_", s.algo, v) for i, v in enumerate(values)]
         x = np.arange(len(n_bs_values)) + (k - (len(panel.series) - 1) / 2) * width
-        drawn |= _bars(ax, groups, x, width)
+        drawn |= _bars(ax, groups, x, width, floors)
+    if panel.floor_metric:
+        ax.plot([], [], "k-", lw=2, label=f"{panel.floor_metric} (the floor on the same trajectories)")
+    _hline(ax, panel)
     ax.set_xticks(np.arange(len(n_bs_values)), [str(n) for n in n_bs_values])
     ax.set_xlabel("number of BSs")
-    if drawn:
+    if drawn and len(panel.series) > 3:  # many series: the legend below the axes, where it hides no bar
+        ax.legend(fontsize=6, loc="upper center", bbox_to_anchor=(0.5, -0.2), ncol=3)
+    elif drawn:
         ax.legend(fontsize=7)
     else:
         _no_data(ax)

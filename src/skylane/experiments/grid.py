@@ -36,14 +36,39 @@ __all__ = [
     "BASELINES",
     "EVAL_SEED_OFFSET",
     "LEARNERS",
+    "TRANSPORTS",
     "Cell",
     "GridSpec",
+    "is_baseline",
     "load_grid",
 ]
 
 LEARNERS = ("bdqn", "bddqn", "ddqn")
-BASELINES = ("sdb", "max-sir", "a3", "greedy-wr", "random")  # skylane.baselines.POLICIES, kept import-free
-ALGOS = LEARNERS + BASELINES
+BASELINES = (
+    "sdb",
+    "max-sir",
+    "a3",
+    "sticky",
+    "greedy-wr",
+    "random",
+)  # skylane.baselines.POLICIES, import-free
+TRANSPORTS = ("autopilot", "vmax", "idle", "random")  # skylane.baselines.TRANSPORTS
+ALGOS = LEARNERS + BASELINES  # a baseline may also name its transport rule: "a3@vmax"
+
+
+def is_baseline(algo: str) -> bool:
+    """A rule-based policy, ``NAME`` or ``NAME@TRANSPORT`` (skylane.baselines.make_policy's names)."""
+    rule, at, transport = algo.partition("@")
+    return rule in BASELINES and (not at or transport in TRANSPORTS)
+
+
+def _check_algo(algo: str, what: str) -> None:
+    if algo not in LEARNERS and not is_baseline(algo):
+        raise ValueError(
+            f"{what} {algo!r} is unknown: allowed {', '.join(ALGOS)}, or a baseline with a transport rule "
+            f"(NAME@TRANSPORT, TRANSPORT one of {', '.join(TRANSPORTS)}; e.g. a3@vmax)"
+        )
+
 
 # Training roots are the cell seeds (small integers); evaluation roots sit far above them.
 EVAL_SEED_OFFSET = 1_000_000
@@ -63,9 +88,8 @@ class Cell:
     base: SkylaneConfig = field(default_factory=SkylaneConfig, compare=True, repr=False)
 
     def __post_init__(self) -> None:
-        if self.algo not in ALGOS:
-            raise ValueError(f"algorithm {self.algo!r} is unknown: allowed {', '.join(ALGOS)}")
-        if self.algo in BASELINES and self.episodes != 0:
+        _check_algo(self.algo, "algorithm")
+        if not self.learned and self.episodes != 0:
             object.__setattr__(self, "episodes", 0)  # a rule-based policy has nothing to train
         if self.algo in LEARNERS and self.episodes < 1:
             raise ValueError(f"{self.algo} needs at least 1 training episode, got {self.episodes}")
@@ -163,8 +187,7 @@ class GridSpec:
         object.__setattr__(self, "n_bs", _as_list("n_bs", self.n_bs, int))
         object.__setattr__(self, "seeds", _as_list("seeds", self.seeds, int))
         for algo in self.algos:
-            if algo not in ALGOS:
-                raise ValueError(f"grid algorithm {algo!r} is unknown: allowed {', '.join(ALGOS)}")
+            _check_algo(algo, "grid algorithm")
 
     def cells(self) -> list[Cell]:
         """Every combination, in a stable order (algorithm, speed, BSs, seed); duplicates removed."""

@@ -14,7 +14,7 @@ from typing import Any
 import numpy as np
 
 from skylane.config import atomic_write_text
-from skylane.experiments.results import Results, SeedValues
+from skylane.experiments.results import BOUND_METRICS, BOUND_PROXY, Results, SeedValues
 from skylane.experiments.stats import Interval, aggregate, bootstrap_replicates, percentile_interval
 
 __all__ = [
@@ -340,14 +340,17 @@ def _fmt_s(seconds: float) -> str:
 VALUE_METRICS = (
     ("transport_return", "transport return", 1.0, ""),
     ("comm_return", "comm return", 1.0, ""),
+    ("comm_optimality", "comm optimality", 100.0, "%"),
     ("ho_rate", "HO rate", 100.0, "%"),
+    ("min_ho_rate", "HO floor", 100.0, "%"),
     ("collision_rate", "collisions / UAV", 1.0, ""),
     ("outage", "outage", 100.0, "%"),
 )
 
 
 def values_table(results: Results) -> list[str]:
-    """Markdown rows: every (algorithm, v, BSs) evaluated, with the IQM over seeds and 95% CI of each metric."""
+    """Markdown rows: every (algorithm, v, BSs) evaluated, with the IQM over seeds and 95% CI of each metric (a bound
+    taken on another policy's trajectories is marked with a dagger, see results.Results.bound_values)."""
     table = results.eval
     if not table:
         return []
@@ -365,9 +368,14 @@ def values_table(results: Results) -> list[str]:
         cells = []
         seeds = 0
         for metric, _, scale, unit in VALUE_METRICS:
-            ci = derived_interval(lambda a: a, [results.eval_values(metric, algo, v, n)])
-            seeds = max(seeds, ci.n)
-            cells.append(ci.format(scale, 3, unit))
+            source = "own"
+            if metric in BOUND_METRICS:
+                values, source = results.bound_values(metric, algo, v, n)
+            else:
+                values = results.eval_values(metric, algo, v, n)
+            ci = derived_interval(lambda a: a, [values])
+            seeds = max(seeds, ci.n if metric not in BOUND_METRICS else 0)
+            cells.append(ci.format(scale, 3, unit) + (" †" if source != "own" and ci.n else ""))
         lines.append(f"| {algo} | {v:g} | {n} | {seeds} | " + " | ".join(cells) + " |")
     return lines
 
@@ -378,8 +386,10 @@ def render_report(
     scenario: dict[str, Any],
     figures: Sequence[str],
     values: Sequence[str] = (),
+    feasible: Sequence[Any] = (),
 ) -> str:
-    """The Markdown text of REPORT.md (``values``: the rows of :func:`values_table`)."""
+    """The Markdown text of REPORT.md (``values``: the rows of :func:`values_table`; ``feasible``: one
+    skylane.experiments.feasibility.Feasibility per claim)."""
     budget = meta.get("budget", {})
     lines = [
         "# skylane reproduction of Yan et al. 2023 (Figs. 3-5)",
@@ -419,10 +429,33 @@ def render_report(
         )
     lines += ["", "What each claim measures:", ""]
     lines += [f"{c.number}. {c.measure}." for c in claims]
+    if feasible:
+        text = {c.number: c.text for c in claims}
+        lines += [
+            "",
+            "## What the model allows (skylane.oracle's bounds)",
+            "",
+            "A claim can fail because no policy could show it in this model, or because the learner falls short of "
+            "what the model allows. skylane.oracle solves the association part exactly on the trajectories each "
+            "policy flew (no BS can overflow with 5 UAVs and a quota of 5): `comm_oracle` is the best comm return "
+            "of any association, `comm_optimality` a policy's share of it, `min_ho_rate` the fewest handovers that "
+            "keep every UAV served whenever it has a candidate.",
+            "",
+            "| # | claim | in this model | why (IQM over seeds, 95% CI) |",
+            "|---|---|---|---|",
+        ]
+        for f in feasible:
+            lines.append(
+                f"| {f.number} | {_md_cell(text.get(f.number, ''))} | **{f.verdict}** | {_md_cell(f.why)} |"
+            )
     if values:
         lines += [
             "",
             "## Measured values (greedy policies on evaluation episodes; IQM over seeds, 95% CI)",
+            "",
+            f"comm optimality and HO floor are skylane.oracle's bounds; † marks a bound taken on {BOUND_PROXY}'s "
+            "trajectories in the same episodes (the learned agents' speed), for cells evaluated before the bounds "
+            "existed.",
             "",
         ]
         lines += list(values)
@@ -527,8 +560,12 @@ def write_report(
     from skylane.config import SkylaneConfig
 
     out_dir = Path(out_dir)
+    from skylane.experiments.feasibility import feasibility
+
     claims = evaluate_claims(results, budget.n_bs_values)
     rel = [str(Path(p).resolve().relative_to(out_dir.resolve())) for p in figures]
     scenario = _scenario(config_dict or SkylaneConfig().to_dict())
-    text = render_report(claims, meta, scenario, rel, values_table(results))
+    text = render_report(
+        claims, meta, scenario, rel, values_table(results), feasibility(results, budget.n_bs_values)
+    )
     return atomic_write_text(out_dir / "REPORT.md", text)

@@ -6,6 +6,11 @@
   of the greedy policy on evaluation episodes.
 - Fig. 5: v = 10 m/s, n_bs in {5, 10, 15, 20, 25}: BDQN, BDDQN and SDB, (a) transport and (b) communication
   return (evaluation); (c) BDDQN's HO rate during training with 5 and 15 BSs.
+- Bounds (not in the paper): A3 and A3@vmax (the strongest rule at the learned agents' speed) beside SDB at v = 10
+  and every BS count (A3@vmax also at v = 20), so that every policy's comm_optimality (its comm return over
+  skylane.oracle's optimum on its own trajectories) and HO-rate floor can be drawn: (a) comm_optimality and (b) HO
+  rate with its floor, against the number of BSs. They tell a claim the model rules out from one the learner
+  misses (REPORT.md's feasibility lines).
 
 The cells of the three figures overlap (BDDQN at v = 10 with 15 BSs is in all of them) and run once.
 """
@@ -93,6 +98,8 @@ class Panel:
     ylabel: str
     series: tuple[Series, ...]
     hline: float | None = None
+    hline_label: str = "the paper's bound"
+    floor_metric: str | None = None  # "by_n_bs": each bar's floor (e.g. min_ho_rate), drawn as a tick
 
 
 @dataclass(frozen=True)
@@ -105,13 +112,14 @@ class Experiment:
     panels: tuple[Panel, ...]
 
 
-TRANSPORT, COMM, HO = "transport_return", "comm_return", "ho_rate"
+TRANSPORT, COMM, HO, OPTIMALITY = "transport_return", "comm_return", "ho_rate", "comm_optimality"
 YLABEL = {
     TRANSPORT: "transport return per UAV (sum of r_tran)",
     COMM: "communication return per UAV (sum of r_tele)",
     HO: "HO rate (handovers per UAV per slot)",
+    OPTIMALITY: "comm return / the oracle's on the same trajectories",
 }
-NAMES = {"bdqn": "BDQN", "bddqn": "BDDQN", "ddqn": "DDQN", "sdb": "SDB"}
+NAMES = {"bdqn": "BDQN", "bddqn": "BDDQN", "ddqn": "DDQN", "sdb": "SDB", "a3": "A3", "a3@vmax": "A3@vmax"}
 
 
 def experiments(budget: Budget) -> list[Experiment]:
@@ -196,11 +204,44 @@ def experiments(budget: Budget) -> list[Experiment]:
             ),
         ),
     )
-    return [fig3, fig4, fig5]
+    bound_series = tuple(
+        Series(NAMES[a], a, 10.0, 0) for a in ("bdqn", "bddqn", "ddqn", "sdb", "a3", "a3@vmax")
+    )
+    bounds = Experiment(
+        "bounds",
+        f"v = 10 m/s, n_bs in {set(budget.n_bs_values)}: every policy against skylane.oracle's bounds",
+        ("a3", "a3@vmax"),
+        (10.0,),
+        budget.n_bs_values,
+        (
+            Panel(
+                "bounds_a",
+                "comm optimality vs BSs (evaluation; oracle = 1)",
+                "by_n_bs",
+                OPTIMALITY,
+                YLABEL[OPTIMALITY],
+                bound_series,
+                hline=1.0,
+                hline_label="oracle: the best association on the same trajectories",
+            ),
+            Panel(
+                "bounds_b",
+                "HO rate vs BSs, with its floor (evaluation)",
+                "by_n_bs",
+                HO,
+                YLABEL[HO],
+                bound_series,
+                floor_metric="min_ho_rate",
+            ),
+        ),
+    )
+    # claim 1's bound at v = 20 (its HO-rate floor at the learned agents' speed); no panel of its own
+    claim1 = Experiment("claim1_bound", "v = 20 m/s, 15 BSs: A3@vmax", ("a3@vmax",), (20.0,), (15,), ())
+    return [fig3, fig4, fig5, bounds, claim1]
 
 
 def reproduce_cells(budget: Budget, base: SkylaneConfig | None = None) -> list[Cell]:
-    """Every cell the three figures need, each once."""
+    """Every cell the three figures and the bounds need, each once."""
     base = base or SkylaneConfig()
     cells = (
         Cell(algo, v, n_bs, seed, budget.episodes, budget.eval_episodes, base)
@@ -251,12 +292,17 @@ def reproduce(
     base: SkylaneConfig | None = None,
     retry_failed: bool = False,
     report_only: bool = False,
+    reevaluate: bool = False,
 ) -> tuple[SweepReport, Path]:
     """Run (or resume) the Fig. 3-5 cells under ``out_dir``, then write the figures and ``REPORT.md``.
 
     ``report_only``: run nothing; draw the figures and the report from the cells finished so far (a look at a
     long run while it is still going, or after it was stopped). The report then says how many cells it
     covers, and a claim whose groups have fewer than 3 seeds is inconclusive.
+
+    ``reevaluate``: evaluate again every finished cell whose evaluation predates skylane.oracle's bounds and can be
+    (rule cells; learned cells with their ``policy.pt``), checking that its recorded metrics come out again
+    (:func:`~skylane.experiments.runner.reevaluate_cell`), so that an old run gains the bounds without retraining.
     """
     from skylane.experiments.figures import write_figures
     from skylane.experiments.report import write_report
@@ -287,6 +333,9 @@ def reproduce(
             )
         finally:  # an interrupted invocation (Ctrl-C, SIGTERM) is logged too: its time counts in the total
             _log_invocation(out_dir, started, sweep, _done(out_dir, cells) - done_before)
+    reevaluated = _reevaluate(out_dir, cells, progress) if reevaluate else None
+    if reevaluated and reevaluated["cells"]:
+        sweep.tables = ResultStore(out_dir).consolidate(cells)
     invocations = _invocations(out_dir)
     results = Results.from_dir(out_dir)
     figures = write_figures(results, experiments(budget), out_dir / "figures", budget.smooth_window)
@@ -302,12 +351,46 @@ def reproduce(
         "wall_s": time.perf_counter() - start,
         "cell_compute_s": _compute_seconds(out_dir, cells),
         "failed_cells": [c.label for c in cells if c.key in set(sweep.failed)],
+        **({"reevaluated": reevaluated} if reevaluated else {}),
     }
     config_dict = (base or SkylaneConfig()).to_dict()
     report = write_report(out_dir, results, budget, figures, meta, config_dict)
     meta["wall_s"] = time.perf_counter() - start  # figures and report included
     write_json(out_dir / "reproduce.json", meta)
     return sweep, report
+
+
+def _reevaluate(out_dir: Path, cells: list[Cell], progress: bool) -> dict[str, Any]:
+    """Re-evaluate the finished cells whose evaluation has no bounds yet (see :func:`reproduce`)."""
+    from skylane.experiments.runner import reevaluate_cell
+    from skylane.experiments.store import read_rows
+
+    store = ResultStore(out_dir)
+    stale = [
+        c
+        for c in cells
+        if store.is_done(c) and "comm_oracle" not in (read_rows(store.cell_dir(c) / "eval.csv") or [{}])[0]
+    ]
+    done, skipped, worst = [], [], 0.0
+    for i, cell in enumerate(stale):
+        if progress:
+            print(f"re-evaluating {i + 1}/{len(stale)}: {cell.label}", file=sys.stderr, flush=True)
+        out = reevaluate_cell(cell, store.cell_dir(cell))
+        if out is None:
+            skipped.append(cell.label)
+            continue
+        rows, diff = out
+        note = {
+            "utc": datetime.now(timezone.utc).isoformat(timespec="seconds"),
+            "machine": _machine(),
+            "max_abs_diff": diff,
+        }
+        from skylane.agents.evaluation import summarise
+
+        store.rewrite_evaluation(cell, rows, summarise(rows), note)
+        done.append(cell.label)
+        worst = max(worst, diff)
+    return {"cells": len(done), "max_abs_diff": worst, "without_policy": len(skipped)}
 
 
 INVOCATIONS_FILE = "invocations.json"

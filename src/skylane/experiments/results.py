@@ -5,7 +5,11 @@ Reductions (one number or one curve per seed, the unit the bootstrap resamples):
 - ``eval_values``: the mean of a metric over a cell's evaluation episodes (greedy policy, unseen episodes);
 - ``late_train_values``: the mean over the last ``fraction`` of its training episodes (default: the second
   half, the paper's "after about 1000 episodes" of 2000);
-- ``curves``: the per-episode training metric, one row per seed, cut to the shortest run.
+- ``curves``: the per-episode training metric, one row per seed, cut to the shortest run;
+- ``bound_values``: skylane.oracle's bounds of a policy (``comm_optimality``, ``comm_oracle``, ``min_ho_rate``)
+  on its own trajectories, or, for a learned agent whose cells predate the bounds (no ``policy.pt`` to re-evaluate),
+  on the trajectories of ``BOUND_PROXY`` (A3@vmax: the autopilot at v_max, the learned agents' speed) in the same
+  episodes (every policy with seed s meets the same episodes).
 """
 
 from __future__ import annotations
@@ -18,9 +22,11 @@ import numpy as np
 
 from skylane.experiments.store import ResultStore
 
-__all__ = ["Results", "SeedValues"]
+__all__ = ["BOUND_METRICS", "BOUND_PROXY", "Results", "SeedValues"]
 
 LATE_FRACTION = 0.5
+BOUND_PROXY = "a3@vmax"
+BOUND_METRICS = ("comm_optimality", "comm_oracle", "min_ho_rate")
 
 
 class SeedValues(tuple):
@@ -83,7 +89,8 @@ class Results:
             return SeedValues(np.zeros(0, dtype=int), np.zeros(0))
         seeds = table["seed"][keep]
         values = table[metric][keep]
-        uniq = np.unique(seeds)
+        # a seed without any value (a cell that predates the metric) is no seed of this metric
+        uniq = np.unique(seeds[~np.isnan(values)])
         means = np.array([np.nanmean(values[seeds == s]) for s in uniq]) if len(uniq) else np.zeros(0)
         return SeedValues(uniq.astype(int), means)
 
@@ -91,6 +98,46 @@ class Results:
         """Per seed: the mean of ``metric`` over the evaluation episodes."""
         keep = self._select(self.eval, algo, target_speed, n_bs)
         return self._per_seed_mean(self.eval, keep, metric)
+
+    def bound_values(self, metric: str, algo: str, target_speed: float, n_bs: int) -> tuple[SeedValues, str]:
+        """Per seed: a bound metric (``BOUND_METRICS``) of ``algo``, and on whose trajectories it was taken ("own",
+        or ``BOUND_PROXY`` for a learned agent evaluated before the bounds existed, see the module docstring)."""
+        own = self.eval_values(metric, algo, target_speed, n_bs)
+        if len(own.seeds) or algo == BOUND_PROXY or not self._learned(algo, target_speed, n_bs):
+            return own, "own"
+        proxy = self.eval_values(metric, BOUND_PROXY, target_speed, n_bs)
+        if metric != "comm_optimality":
+            return proxy, BOUND_PROXY
+        return self._episode_ratio(
+            "comm_return", algo, "comm_oracle", BOUND_PROXY, target_speed, n_bs
+        ), BOUND_PROXY
+
+    def _learned(self, algo: str, target_speed: float, n_bs: int) -> bool:
+        keep = self._select(self.train, algo, target_speed, n_bs)
+        return bool(keep.any())
+
+    def _episode_ratio(
+        self, num: str, num_algo: str, den: str, den_algo: str, target_speed: float, n_bs: int
+    ) -> SeedValues:
+        """Per seed: the mean over evaluation episodes of ``num`` of one algorithm over ``den`` of another in the same
+        episode (paired by seed and episode index)."""
+        table = self.eval
+        a = self._select(table, num_algo, target_speed, n_bs)
+        b = self._select(table, den_algo, target_speed, n_bs)
+        if not a.any() or not b.any() or num not in table or den not in table:
+            return SeedValues(np.zeros(0, dtype=int), np.zeros(0))
+        den_of = {
+            (int(s), int(e)): v
+            for s, e, v in zip(table["seed"][b], table["episode"][b], table[den][b], strict=True)
+            if v > 0
+        }
+        ratios: dict[int, list[float]] = {}
+        for s, e, v in zip(table["seed"][a], table["episode"][a], table[num][a], strict=True):
+            d = den_of.get((int(s), int(e)))
+            if d is not None:
+                ratios.setdefault(int(s), []).append(v / d)
+        seeds = np.array(sorted(ratios), dtype=int)
+        return SeedValues(seeds, np.array([np.mean(ratios[s]) for s in seeds]))
 
     def curves(self, metric: str, algo: str, target_speed: float, n_bs: int) -> SeedValues:
         """Per seed: ``metric`` of each training episode in episode order, [n_seeds, T] (T = the shortest

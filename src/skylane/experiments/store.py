@@ -5,6 +5,7 @@ Layout of ``DIR``::
     DIR/cells/<label>-<key>/cell.json     the cell: its identity (resolved config, budget, version) and label
     DIR/cells/<label>-<key>/train.csv     one row per training episode (SPEC.md section 8 metrics)
     DIR/cells/<label>-<key>/eval.csv      one row per evaluation episode
+    DIR/cells/<label>-<key>/policy.pt     a learned cell's greedy policy (weights only, skylane.agents.save_policy)
     DIR/cells/<label>-<key>/result.json   written last: the cell is done (status, wall time, summary)
     DIR/cells/<label>-<key>/failed.json   instead of result.json: the error and its traceback
     DIR/cells/<label>-<key>/work/         the learner's own files (checkpoints, its metrics CSV)
@@ -46,6 +47,7 @@ class CellOutcome:
     summary: dict[str, Any] = field(default_factory=dict)
     error: str = ""
     host: str = ""
+    files: dict[str, bytes] = field(default_factory=dict)  # name -> content, written beside result.json
 
 
 def _columns(rows: Iterable[dict[str, Any]]) -> list[str]:
@@ -136,16 +138,31 @@ class ResultStore:
         if not outcome.ok:
             write_json(folder / "failed.json", {**meta, "status": "failed", "error": outcome.error})
             return
-        columns = cell.columns()
         for kind, rows in (("train", outcome.train_rows), ("eval", outcome.eval_rows)):
-            # the cell's own columns win over a row's key of the same name (an evaluation row's "seed" is the
-            # evaluation seed, which the cell's key already determines)
-            tidy = [{**columns, "episode": i, **_without(row, columns)} for i, row in enumerate(rows)]
-            atomic_write_text(
-                folder / f"{kind}.csv", rows_to_csv(tidy, _columns([columns, {"episode": 0}, *tidy]))
-            )
+            self._write_rows(cell, kind, rows)
+        for name, content in outcome.files.items():
+            atomic_write(folder / name, lambda tmp, content=content: Path(tmp).write_bytes(content))
         write_json(folder / "result.json", {**meta, "status": "ok", "summary": outcome.summary})
         (folder / "failed.json").unlink(missing_ok=True)  # a successful retry clears the old failure
+
+    def _write_rows(self, cell: Cell, kind: str, rows: Sequence[dict[str, Any]]) -> None:
+        # the cell's own columns win over a row's key of the same name (an evaluation row's "seed" is the evaluation
+        # seed, which the cell's key already determines)
+        columns = cell.columns()
+        tidy = [{**columns, "episode": i, **_without(row, columns)} for i, row in enumerate(rows)]
+        path = self.cell_dir(cell) / f"{kind}.csv"
+        atomic_write_text(path, rows_to_csv(tidy, _columns([columns, {"episode": 0}, *tidy])))
+
+    def rewrite_evaluation(
+        self, cell: Cell, rows: Sequence[dict[str, Any]], summary: dict[str, Any], note: dict
+    ) -> None:
+        """Replace a finished cell's evaluation (eval.csv, then result.json's summary) with a re-evaluation's rows,
+        keeping its training and its record; ``note`` (when, where, how close) goes under ``reevaluated``."""
+        folder = self.cell_dir(cell)
+        result = self.read_result(cell)
+        self._write_rows(cell, "eval", rows)
+        kept = {k: v for k, v in result["summary"].items() if k not in summary}  # e.g. train_wall_s
+        write_json(folder / "result.json", {**result, "summary": {**kept, **summary}, "reevaluated": note})
 
     def read_result(self, cell: Cell) -> dict[str, Any]:
         return json.loads((self.cell_dir(cell) / "result.json").read_text())

@@ -1,0 +1,265 @@
+"""Bounds of the communication side: the best association any policy could have chosen along given trajectories.
+
+The association sub-problem separates from the rest of the MDP once the trajectories are fixed. A link's SIR
+(Eq. 9) counts every other BS as an interferer whoever it serves, so a UAV's reward depends on its own serving BS
+alone; and where no BS can overflow (``n_uavs <= quota``) every candidate a UAV picks is the one it gets. Each
+UAV's best BS sequence is then a small dynamic programme over (serving BS, handovers so far), solved exactly here:
+
+    maximise   sum_t w3 R~(SIR_t) (1 - min(1, H_t / t)),   t = 1..T      (Eq. 14 summed over an episode)
+
+with ``H_t`` the handovers up to slot t counted as the env counts them (skylane.association.HandoverBook): the
+first attachment and a re-attachment after an outage are none; a slot with no candidate is an outage (reward 0,
+the UAV's serving BS is lost). A UAV with a candidate is always served, as in the env (the quota resolution gives
+it its chosen or its best vacant candidate), so the oracle never idles voluntarily.
+
+Where a BS can overflow (``n_uavs > quota``) the programme ignores the quota: its optimum is then an upper bound,
+not necessarily reachable. Every result carries ``oracle_exact`` to say which (skylane.agents.evaluation).
+
+Inputs are the candidate lists the UAVs observed, slot by slot, as the core exposes them before each step
+(``core.cand``, ``core.sir_db`` read at the candidates, ``core.alive``): shapes [T, E, U, K], -1 padded.
+"""
+
+from __future__ import annotations
+
+import numba as nb
+import numpy as np
+
+from skylane.association.candidates import NO_BS
+from skylane.radio import normalised_rate
+
+__all__ = ["best_association", "best_comm_return", "fewest_handovers"]
+
+_NEG = -np.inf
+
+
+def _check(cand: np.ndarray, alive: np.ndarray, sir_db: np.ndarray | None = None) -> None:
+    if cand.ndim != 4:
+        raise ValueError(f"cand has shape {cand.shape}: expected [T, E, U, K]")
+    if alive.shape != cand.shape[:3]:
+        raise ValueError(f"alive has shape {alive.shape}: expected {cand.shape[:3]} ([T, E, U] of cand)")
+    if sir_db is not None and sir_db.shape != cand.shape:
+        raise ValueError(f"sir_db has shape {sir_db.shape}: expected {cand.shape} (the shape of cand)")
+
+
+@nb.njit(cache=True)
+def _same_slot(cand_prev, b):
+    """Index of BS ``b`` in the previous slot's candidate list (-1: it was not a candidate)."""
+    for j in range(cand_prev.shape[0]):
+        if cand_prev[j] == b:
+            return j
+    return -1
+
+
+@nb.njit(cache=True)
+def _prune(value, n_h, K):
+    """Drop the dominated states of one slot in place; returns the largest h that survives.
+
+    (s, h) cannot beat (s', h') with h' < h and at least its value, whatever follows: from s' every next choice
+    costs at most one handover more than from s, so it is at worst level on handovers and never earns less (Eq. 14's
+    factor 1 - min(1, H / t) falls with H). Nor can it beat "not served" (K) with the same h and at least its value,
+    from which the next attachment is free. Ties keep the state with fewer handovers.
+    """
+    running, top = _NEG, 0
+    for h in range(n_h):
+        idle = value[K, h]
+        if idle <= running:
+            value[K, h] = _NEG
+            idle = _NEG
+        level = idle
+        for s in range(K):
+            v = value[s, h]
+            if v <= running or v <= idle:
+                value[s, h] = _NEG
+            elif v > level:
+                level = v
+        if level > running:
+            running, top = level, h
+    return top
+
+
+@nb.njit(cache=True)
+def _best_kernel(cand, gain, alive, best, handovers, seq):
+    """The dynamic programme of the module docstring for every (env copy, UAV).
+
+    State s at slot t: 0..K-1 = served by candidate s of slot t, K = not served (before the first slot, after an
+    outage, after leaving the airspace). value[s, h] = the best return of slots 1..t ending in s with h
+    handovers; back[t, s, h] = the previous state + (K + 1) * (1 if slot t was a handover).
+
+    Two exact short cuts keep it at O(T K H) per UAV: a handover's best source is the best or second-best state of
+    the previous slot, and dominated states are dropped (:func:`_prune`), so H, the largest surviving handover
+    count, stays a few per episode instead of T.
+    """
+    T, E, U, K = cand.shape
+    S = K + 1
+    value = np.empty((S, T + 1))
+    nxt = np.empty((S, T + 1))
+    back = np.empty((T, S, T + 1), dtype=np.int16)  # < 2 (K + 1) <= 130: small, so it stays in L1
+    same = np.empty(K, dtype=np.int64)
+    factor = np.empty((T, T + 1))  # Eq. 14's 1 - min(1, h / t) of slot t + 1 with h handovers
+    for t in range(T):
+        for h in range(T + 1):
+            factor[t, h] = 1.0 - min(1.0, h / (t + 1.0))
+    for e in range(E):
+        for u in range(U):
+            value[:] = _NEG
+            value[K, 0] = 0.0
+            top = 0  # the largest h with a surviving state
+            for t in range(T):
+                n_h = min(t, top + 1) + 1  # h of slot t: at most one more handover than before
+                for s in range(S):
+                    for h in range(n_h + 1):  # n_h itself too: the next slot may read one h further
+                        nxt[s, h] = _NEG
+                served = False
+                if alive[t, e, u]:
+                    for i in range(K):
+                        if cand[t, e, u, i] != NO_BS:
+                            served = True
+                if not served:  # an outage (or out of the airspace): the serving BS is lost, H unchanged
+                    for h in range(n_h):
+                        for s in range(S):
+                            if value[s, h] > nxt[K, h]:
+                                nxt[K, h] = value[s, h]
+                                back[t, K, h] = s
+                else:
+                    for i in range(
+                        K
+                    ):  # where each candidate stood in the previous slot's list (-1: not there)
+                        same[i] = -1
+                        for j in range(K if t > 0 else 0):
+                            same[i] = j if cand[t - 1, e, u, j] == cand[t, e, u, i] else same[i]
+                    for h in range(n_h):
+                        # the two best serving states of slot t - 1 with h - 1 handovers: a handover's sources
+                        b1, b2, v1, v2 = -1, -1, _NEG, _NEG
+                        if h >= 1:
+                            for j in range(K):
+                                v = value[j, h - 1]
+                                if v > v1:
+                                    b2, v2 = b1, v1
+                                    b1, v1 = j, v
+                                elif v > v2:
+                                    b2, v2 = j, v
+                        for i in range(K):
+                            if cand[t, e, u, i] == NO_BS:
+                                continue
+                            j = same[i]
+                            # no handover: stay on the same BS, or attach from "not served" (first attachment,
+                            # re-attachment)
+                            v, p = value[K, h], K
+                            if j >= 0 and value[j, h] > v:
+                                v, p = value[j, h], j
+                            # a handover: from the best other serving BS of slot t - 1
+                            if b1 != j:
+                                if v1 > v:
+                                    v, p = v1, b1 + S
+                            elif v2 > v:
+                                v, p = v2, b2 + S
+                            if v > _NEG:
+                                nxt[i, h] = v + gain[t, e, u, i] * factor[t, h]
+                                back[t, i, h] = p
+                top = _prune(nxt, n_h, K)
+                value, nxt = nxt, value
+            # the best final state; among equal returns the fewest handovers (h ascending, strict >)
+            s_best, h_best, v_best = K, 0, _NEG
+            for h in range(top + 1):
+                for s in range(S):
+                    if value[s, h] > v_best:
+                        s_best, h_best, v_best = s, h, value[s, h]
+            best[e, u] = v_best
+            handovers[e, u] = h_best
+            s, h = s_best, h_best
+            for t in range(T - 1, -1, -1):
+                seq[t, e, u] = cand[t, e, u, s] if s < K else NO_BS
+                p = back[t, s, h]
+                if p >= S:
+                    s, h = p - S, h - 1
+                else:
+                    s = p
+
+
+def _solve(cand, sir_db, alive, sir_ref_db, w3):
+    cand = np.ascontiguousarray(cand, dtype=np.int64)
+    sir_db = np.asarray(sir_db, dtype=np.float64)
+    alive = np.ascontiguousarray(alive, dtype=np.bool_)
+    _check(cand, alive, sir_db)
+    valid = (cand != NO_BS) & alive[..., None]
+    gain = np.zeros(cand.shape)
+    gain[valid] = w3 * normalised_rate(sir_db[valid], sir_ref_db)
+    T, E, U, _ = cand.shape
+    best = np.zeros((E, U))
+    handovers = np.zeros((E, U), dtype=np.int64)
+    seq = np.full((T, E, U), NO_BS, dtype=np.int64)
+    if T:
+        _best_kernel(cand, gain, alive, best, handovers, seq)
+    return best, handovers, seq
+
+
+def best_comm_return(
+    cand: np.ndarray, sir_db: np.ndarray, alive: np.ndarray, sir_ref_db: float = 5.0, w3: float = 1.0
+) -> tuple[np.ndarray, np.ndarray]:
+    """The highest communication return (Eq. 14 summed over slots 1..T) of any association sequence.
+
+    ``cand`` int [T, E, U, K]: the candidate BS ids each UAV observed at slot t (-1 padded); ``sir_db`` [T, E, U, K]:
+    their SIR (Eq. 9); ``alive`` bool [T, E, U]: the UAV was flying in slot t. Returns (``best`` float [E, U],
+    ``handovers`` int [E, U]: the handovers of one optimal sequence, the fewest among the optimal ones). Exact where
+    no BS can overflow; an upper bound otherwise (see the module docstring).
+    """
+    best, handovers, _ = _solve(cand, sir_db, alive, sir_ref_db, w3)
+    return best, handovers
+
+
+def best_association(
+    cand: np.ndarray, sir_db: np.ndarray, alive: np.ndarray, sir_ref_db: float = 5.0, w3: float = 1.0
+) -> np.ndarray:
+    """One optimal association sequence of :func:`best_comm_return`: the serving BS id [T, E, U] (-1: none)."""
+    return _solve(cand, sir_db, alive, sir_ref_db, w3)[2]
+
+
+@nb.njit(cache=True)
+def _fewest_kernel(cand, alive, out):
+    T, E, U, K = cand.shape
+    big = 1 << 40
+    cost = np.empty(K + 1, dtype=np.int64)
+    nxt = np.empty(K + 1, dtype=np.int64)
+    for e in range(E):
+        for u in range(U):
+            cost[:] = big
+            cost[K] = 0
+            for t in range(T):
+                nxt[:] = big
+                served = False
+                if alive[t, e, u]:
+                    for i in range(K):
+                        if cand[t, e, u, i] != NO_BS:
+                            served = True
+                if not served:
+                    nxt[K] = cost.min()
+                else:
+                    for i in range(K):
+                        b = cand[t, e, u, i]
+                        if b == NO_BS:
+                            continue
+                        same = _same_slot(cand[t - 1, e, u], b) if t > 0 else -1
+                        c = cost[K]
+                        if same >= 0 and cost[same] < c:
+                            c = cost[same]
+                        for j in range(K):
+                            if j != same and cost[j] + 1 < c:
+                                c = cost[j] + 1
+                        nxt[i] = c
+                cost[:] = nxt
+            out[e, u] = cost.min()
+
+
+def fewest_handovers(cand: np.ndarray, alive: np.ndarray) -> np.ndarray:
+    """The fewest handovers [E, U] of any sequence that is served in every slot with a candidate.
+
+    Shapes as :func:`best_comm_return`. A slot without a candidate is an outage whatever the policy; re-attaching
+    after it is no handover. This is the floor of the HO count of every policy flying these trajectories.
+    """
+    cand = np.ascontiguousarray(cand, dtype=np.int64)
+    alive = np.ascontiguousarray(alive, dtype=np.bool_)
+    _check(cand, alive)
+    out = np.zeros(cand.shape[1:3], dtype=np.int64)
+    if cand.shape[0]:
+        _fewest_kernel(cand, alive, out)
+    return out

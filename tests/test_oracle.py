@@ -1,0 +1,206 @@
+"""skylane.oracle: the exact association optimum against brute force, hand-worked cases, the env itself (replaying
+the optimal sequence earns exactly the optimum) and every rule baseline (none beats it)."""
+
+from __future__ import annotations
+
+import itertools
+
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from skylane.agents.evaluation import evaluate
+from skylane.baselines import POLICIES, make_policy
+from skylane.config import SkylaneConfig, with_overrides
+from skylane.env.core import AerialHighwayCore
+from skylane.oracle import best_association, best_comm_return, fewest_handovers
+from skylane.radio import normalised_rate
+
+REF = 5.0
+
+
+def _one_uav(cand, sir, alive):
+    """[T, K] inputs of one UAV -> the [T, 1, 1, K] layout of the oracle."""
+    return (
+        np.asarray(cand)[:, None, None],
+        np.asarray(sir, float)[:, None, None],
+        np.asarray(alive)[:, None, None],
+    )
+
+
+def _score(seq, cand, sir, alive):
+    """Eq. 14 summed over an episode for one association sequence, counting handovers as the env does."""
+    handovers, prev, ret = 0, -1, 0.0
+    for t, b in enumerate(seq):
+        if prev >= 0 and b >= 0 and b != prev:
+            handovers += 1
+        if b >= 0:
+            k = list(cand[t]).index(b)
+            ret += float(normalised_rate(sir[t][k], REF)) * (1 - min(1.0, handovers / (t + 1)))
+        prev = b
+    return ret, handovers
+
+
+def _brute(cand, sir, alive):
+    """Every sequence that serves the UAV whenever it has a candidate: (best, its fewest handovers, fewest overall)."""
+    options = []
+    for t in range(len(cand)):
+        c = [b for b in cand[t] if b >= 0] if alive[t] else []
+        options.append(c or [-1])
+    best, best_h, fewest = -1.0, 0, 10**9
+    for seq in itertools.product(*options):
+        ret, h = _score(seq, cand, sir, alive)
+        fewest = min(fewest, h)
+        if ret > best + 1e-12 or (abs(ret - best) <= 1e-12 and h < best_h):
+            best, best_h = ret, h
+    return best, best_h, fewest
+
+
+@st.composite
+def _case(draw):
+    T = draw(st.integers(1, 6))
+    K = draw(st.integers(1, 3))
+    n_bs = draw(st.integers(K, 5))
+    cand = np.full((T, K), -1)
+    for t in range(T):
+        n = draw(st.integers(0, K))
+        cand[t, :n] = draw(st.permutations(range(n_bs)))[:n]
+    sir = np.array(draw(st.lists(st.floats(-15, 15), min_size=T * K, max_size=T * K))).reshape(T, K)
+    alive = np.array(draw(st.lists(st.booleans(), min_size=T, max_size=T)))
+    return cand, sir, alive
+
+
+@settings(max_examples=300, deadline=None)
+@given(_case())
+def test_the_oracle_is_the_brute_force_optimum(case):
+    cand, sir, alive = case
+    best, handovers = best_comm_return(*_one_uav(cand, sir, alive), sir_ref_db=REF)
+    fewest = fewest_handovers(_one_uav(cand, sir, alive)[0], _one_uav(cand, sir, alive)[2])
+    want, want_h, want_fewest = _brute(cand, sir, alive)
+    assert best[0, 0] == pytest.approx(want, abs=1e-12)
+    assert handovers[0, 0] == want_h
+    assert fewest[0, 0] == want_fewest
+    # the sequence it returns earns what it says, with the handovers it says
+    seq = best_association(*_one_uav(cand, sir, alive), sir_ref_db=REF)[:, 0, 0]
+    assert _score(seq, cand, sir, alive) == (pytest.approx(want, abs=1e-12), want_h)
+
+
+def _r(sir_db):
+    return float(normalised_rate(sir_db, REF))
+
+
+def test_a_forced_handover():
+    # BS 3 is the only candidate of slots 1-2, BS 7 of slot 3: one handover, paid from slot 3 on
+    cand = [[3, -1], [3, -1], [7, -1]]
+    sir = [[-5.0, 0], [-4.0, 0], [-3.0, 0]]
+    best, h = best_comm_return(*_one_uav(cand, sir, [True] * 3), sir_ref_db=REF)
+    assert h[0, 0] == 1
+    assert best[0, 0] == pytest.approx(_r(-5) + _r(-4) + _r(-3) * (1 - 1 / 3), abs=1e-15)
+    assert fewest_handovers(_one_uav(cand, sir, [True] * 3)[0], np.ones((3, 1, 1), bool))[0, 0] == 1
+
+
+def test_an_outage_costs_the_slot_and_no_handover():
+    # slot 2 has no candidate: an outage (reward 0); attaching to another BS after it is no handover
+    cand = [[3], [-1], [7]]
+    sir = [[-5.0], [0.0], [-3.0]]
+    best, h = best_comm_return(*_one_uav(cand, sir, [True] * 3), sir_ref_db=REF)
+    assert h[0, 0] == 0
+    assert best[0, 0] == pytest.approx(_r(-5) + _r(-3), abs=1e-15)
+    # out of the airspace is no better than an outage
+    best, _ = best_comm_return(*_one_uav(cand, sir, [True, True, False]), sir_ref_db=REF)
+    assert best[0, 0] == pytest.approx(_r(-5), abs=1e-15)
+
+
+def _ping_pong_case(b_sir_db):
+    """BS 1 at -8 dB for 10 slots; BS 2 a candidate only in slot 9, at ``b_sir_db``."""
+    cand = [[1, -1]] * 8 + [[1, 2], [1, -1]]
+    sir = [[-8.0, 0.0]] * 8 + [[-8.0, b_sir_db], [-8.0, 0.0]]
+    return _one_uav(cand, sir, [True] * 10)
+
+
+def test_a_ping_pong_that_pays():
+    # late in the episode a handover costs little (xi = 1/9 at slot 9, 2/10 at slot 10): going to BS 2 for one slot
+    # and back earns R(2) 8/9 + R(1) 8/10 against 2 R(1) for staying
+    stay = 10 * _r(-8)
+    pong = 8 * _r(-8) + _r(5) * (1 - 1 / 9) + _r(-8) * (1 - 2 / 10)
+    assert pong > stay
+    best, h = best_comm_return(*_ping_pong_case(5.0), sir_ref_db=REF)
+    assert h[0, 0] == 2 and best[0, 0] == pytest.approx(pong, abs=1e-14)
+    seq = best_association(*_ping_pong_case(5.0), sir_ref_db=REF)[:, 0, 0]
+    assert list(seq) == [1] * 8 + [2, 1]
+
+
+def test_a_ping_pong_that_does_not_pay():
+    stay = 10 * _r(-8)
+    pong = 8 * _r(-8) + _r(-7.5) * (1 - 1 / 9) + _r(-8) * (1 - 2 / 10)
+    assert pong < stay
+    best, h = best_comm_return(*_ping_pong_case(-7.5), sir_ref_db=REF)
+    assert h[0, 0] == 0 and best[0, 0] == pytest.approx(stay, abs=1e-14)
+
+
+def test_bad_shapes_are_named():
+    with pytest.raises(ValueError, match="alive has shape"):
+        best_comm_return(np.zeros((3, 1, 1, 2), int), np.zeros((3, 1, 1, 2)), np.ones((3, 1), bool))
+    with pytest.raises(ValueError, match="expected \\[T, E, U, K\\]"):
+        fewest_handovers(np.zeros((3, 2), int), np.ones((3,), bool))
+
+
+def _fly(core, seed, choose):
+    """One episode per env copy on the autopilot (its trajectories do not depend on the association); ``choose(t,
+    core)`` gives the tele action. Returns the recorded (cand, sir, alive) and the per-UAV comm return."""
+    core.reset(seed)
+    E, U = core.n_envs, core.n_uavs
+    cands, sirs, alives, ret = [], [], [], np.zeros((E, U))
+    done = np.zeros(E, bool)
+    t = 0
+    while not done.all():
+        live = core.alive & ~done[:, None]
+        cands.append(core.cand.copy())
+        sirs.append(np.take_along_axis(core.sir_db, np.maximum(core.cand, 0), axis=2))
+        alives.append(live)
+        actions = np.ones((E, U, 2), dtype=np.int64)
+        actions[..., 1] = choose(t, core)
+        res = core.step(actions, np.ones((E, U), bool))
+        ret += np.where(live, res.r_tele, 0.0)
+        done |= res.episode_done
+        t += 1
+    return (np.stack(cands), np.stack(sirs), np.stack(alives)), ret
+
+
+def test_replaying_the_optimal_sequence_in_the_env_earns_the_optimum():
+    cfg = with_overrides(SkylaneConfig(), {"episode.duration": 15})
+    core = AerialHighwayCore(cfg, n_envs=4)
+    sdb = make_policy("sdb")
+    (cand, sir, alive), _ = _fly(core, 7, lambda t, c: sdb.tele(c, c.action_mask()))
+    best, _ = best_comm_return(cand, sir, alive)
+    seq = best_association(cand, sir, alive)
+
+    def follow(t, c):
+        hit = c.cand == seq[t][..., None]
+        assert (
+            hit.any(axis=2) | (seq[t] < 0) | ~c.alive
+        ).all()  # the same trajectories: the BS is a candidate
+        return np.argmax(hit, axis=2)
+
+    (cand2, _, _), ret = _fly(core, 7, follow)
+    np.testing.assert_array_equal(np.sort(cand2, axis=-1), np.sort(cand, axis=-1))  # the order is WR's
+    np.testing.assert_allclose(ret, best, rtol=1e-6)  # the env's rewards are float32
+
+
+@pytest.mark.parametrize("name", [*POLICIES, "a3@vmax", "sticky@vmax"])
+def test_no_rule_beats_the_oracle_or_its_handover_floor(name):
+    cfg = with_overrides(SkylaneConfig(), {"bs.n_bs": 10, "episode.duration": 20})
+    rows = evaluate(cfg, make_policy(name, cfg, seed=3), 6, seed=11).rows
+    for row in rows:
+        assert row["oracle_exact"]
+        assert row["comm_return"] <= row["comm_oracle"] * (1 + 1e-6) + 1e-6  # float32 rewards
+        assert row["min_ho_rate"] <= row["ho_rate"] + 1e-12
+        assert 0.0 < row["comm_optimality"] <= 1.0 + 1e-6
+
+
+def test_an_overflowing_scenario_is_marked_as_an_upper_bound():
+    cfg = with_overrides(SkylaneConfig(), {"association.quota": 2, "episode.duration": 10})
+    result = evaluate(cfg, make_policy("sdb"), 2, seed=0)
+    assert result.summary["oracle_exact"] is False
+    assert all(row["comm_return"] <= row["comm_oracle"] * (1 + 1e-6) + 1e-6 for row in result.rows)
