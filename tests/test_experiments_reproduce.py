@@ -236,3 +236,27 @@ def test_tiny_real_sweep_on_ray(tmp_path):
     finally:
         executor.close()
     _check_real_sweep(report, tmp_path)
+
+
+def test_provenance_ignores_changes_to_the_results_it_writes(tmp_path, monkeypatch):
+    import subprocess
+
+    from skylane.experiments import reproduce as rep
+
+    repo = tmp_path / "repo"
+    (repo / "results").mkdir(parents=True)
+    (repo / "code.py").write_text("x = 1\n")
+    (repo / "results" / "table.csv").write_text("a\n")
+    git = ["git", "-C", str(repo), "-c", "user.name=t", "-c", "user.email=t@t"]
+    subprocess.run([*git, "init", "-q"], check=True)
+    subprocess.run([*git, "add", "."], check=True)
+    subprocess.run([*git, "commit", "-qm", "init"], check=True)
+    monkeypatch.setattr(rep.skylane, "__file__", str(repo / "code.py"))
+    (repo / "results" / "table.csv").write_text("b\n")  # the run rewrote its own committed results
+    assert "uncommitted" not in rep.provenance("t", repo / "results")["commit"]
+    assert "uncommitted" in rep.provenance("t")["commit"]
+    (repo / "code.py").write_text("x = 2\n")  # the code changed: that is dirty
+    assert "uncommitted" in rep.provenance("t", repo / "results")["commit"]
+    assert (
+        "uncommitted" in rep.provenance("t", tmp_path / "elsewhere")["commit"]
+    )  # outside: the whole repo counts

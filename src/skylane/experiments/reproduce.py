@@ -269,10 +269,18 @@ def _git(*args: str) -> str:
     return out.stdout.strip()
 
 
-def provenance(command: str) -> dict[str, object]:
-    """Where a result came from: the command, skylane's version and git commit, the machine."""
+def provenance(command: str, out_dir: str | Path | None = None) -> dict[str, object]:
+    """Where a result came from: the command, skylane's version and git commit, the machine.
+
+    The commit counts as dirty for changes to tracked files outside ``out_dir`` only: a run whose results are
+    committed (docs/results) changes its own tracked files, which says nothing about the code that made them.
+    """
     commit = _git("rev-parse", "HEAD")
-    dirty = bool(_git("status", "--porcelain", "--untracked-files=no")) if commit else False
+    where = []
+    root = _git("rev-parse", "--show-toplevel")
+    if out_dir is not None and root and Path(out_dir).resolve().is_relative_to(Path(root).resolve()):
+        where = ["--", ":/", f":(exclude){Path(out_dir).resolve()}"]
+    dirty = bool(_git("status", "--porcelain", "--untracked-files=no", *where)) if commit else False
     return {
         "command": command,
         "skylane": skylane.__version__,
@@ -340,7 +348,7 @@ def reproduce(
     results = Results.from_dir(out_dir)
     figures = write_figures(results, experiments(budget), out_dir / "figures", budget.smooth_window)
     meta = {
-        **provenance(command or " ".join(["skylane", *sys.argv[1:]])),
+        **provenance(command or " ".join(["skylane", *sys.argv[1:]]), out_dir),
         "budget": asdict(budget),
         "cells": len(cells),
         "cells_done": len(sweep.ran) + len(sweep.skipped),
