@@ -136,6 +136,7 @@ def _values(results: Results, metric: str, s, n_bs: int) -> tuple[np.ndarray, st
 def _by_n_bs_panel(ax, results: Results, panel: Panel, n_bs_values: Sequence[int]) -> None:
     width = 0.8 / len(panel.series)
     drawn = False
+    borrowed: set[str] = set()
     for k, s in enumerate(panel.series):
         values, sources = zip(*(_values(results, panel.metric, s, n) for n in n_bs_values), strict=True)
         floors = None
@@ -144,8 +145,8 @@ def _by_n_bs_panel(ax, results: Results, panel: Panel, n_bs_values: Sequence[int
                 *(_values(results, panel.floor_metric, s, n) for n in n_bs_values), strict=True
             )
             sources += floor_sources
-        borrowed = sorted({src for src in sources if src != "own"})
-        label = s.label + (f" (bound on {', '.join(borrowed)} trajectories)" if borrowed else "")
+        borrowed |= {src for src in sources if src != "own"}
+        label = s.label + (" †" if any(src != "own" for src in sources) else "")
         # one legend entry per series, on its first BS count with data (a partial run may lack the others)
         first = next((i for i, v in enumerate(values) if v.size), -1)
         groups = [(label if i == first else "_", s.algo, v) for i, v in enumerate(values)]
@@ -153,11 +154,13 @@ def _by_n_bs_panel(ax, results: Results, panel: Panel, n_bs_values: Sequence[int
         drawn |= _bars(ax, groups, x, width, floors)
     if panel.floor_metric:
         ax.plot([], [], "k-", lw=2, label=f"{panel.floor_metric} (the floor on the same trajectories)")
+    if borrowed:
+        ax.plot([], [], " ", label=f"† bound on {', '.join(sorted(borrowed))} trajectories (same episodes)")
     _hline(ax, panel)
     ax.set_xticks(np.arange(len(n_bs_values)), [str(n) for n in n_bs_values])
     ax.set_xlabel("number of BSs")
     if drawn and len(panel.series) > 3:  # many series: the legend below the axes, where it hides no bar
-        ax.legend(fontsize=6, loc="upper center", bbox_to_anchor=(0.5, -0.2), ncol=3)
+        ax.legend(fontsize=6, loc="upper center", bbox_to_anchor=(0.5, -0.18), ncol=2)
     elif drawn:
         ax.legend(fontsize=7)
     else:
@@ -212,7 +215,7 @@ def _save(fig, stem: Path) -> list[Path]:
     for ext in ("png", "pdf"):
         path = stem.with_suffix(f".{ext}")
         tmp = path.with_name(f".{path.name}.tmp.{ext}")  # matplotlib picks the format from the suffix
-        fig.savefig(tmp, dpi=130)
+        fig.savefig(tmp, dpi=130, bbox_inches="tight")  # "tight": a legend below the axes stays in the file
         tmp.replace(path)
         paths.append(path)
     return paths

@@ -117,7 +117,7 @@ YLABEL = {
     TRANSPORT: "transport return per UAV (sum of r_tran)",
     COMM: "communication return per UAV (sum of r_tele)",
     HO: "HO rate (handovers per UAV per slot)",
-    OPTIMALITY: "comm return / the oracle's on the same trajectories",
+    OPTIMALITY: "comm return / oracle's (same trajectories)",
 }
 NAMES = {"bdqn": "BDQN", "bddqn": "BDDQN", "ddqn": "DDQN", "sdb": "SDB", "a3": "A3", "a3@vmax": "A3@vmax"}
 
@@ -222,7 +222,7 @@ def experiments(budget: Budget) -> list[Experiment]:
                 YLABEL[OPTIMALITY],
                 bound_series,
                 hline=1.0,
-                hline_label="oracle: the best association on the same trajectories",
+                hline_label="the oracle: the best association",
             ),
             Panel(
                 "bounds_b",
