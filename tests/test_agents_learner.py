@@ -23,7 +23,7 @@ from skylane.agents.learner import (
     masked_argmax,
 )
 from skylane.agents.networks import BranchingDuelingNet
-from skylane.config import AgentConfig
+from skylane.config import AgentConfig, ConfigError
 
 T, F = True, False
 OBS_DIM = 4
@@ -34,13 +34,14 @@ def agent(**kw) -> AgentConfig:
     return dataclasses.replace(AgentConfig(), hidden=(8, 8), value_hidden=4, advantage_hidden=4, **kw)
 
 
-def set_constant(net: BranchingDuelingNet, value: float, *advantages: list[float]) -> None:
-    """Zero every weight and hidden bias, so the output layer's bias [V, A_1..., A_2...] is the net's
-    output."""
+def set_constant(net: BranchingDuelingNet, value, *advantages: list[float]) -> None:
+    """Zero every weight and hidden bias, so the output layer's bias [V (or V_1, V_2 per branch), A_1..., A_2...]
+    is the net's output."""
+    values = list(value) if isinstance(value, (list, tuple)) else [value]
     with torch.no_grad():
         for p in net.parameters():
             p.zero_()
-        net.streams_out.bias.copy_(torch.tensor([value, *[a for adv in advantages for a in adv]]))
+        net.streams_out.bias.copy_(torch.tensor([*values, *[a for adv in advantages for a in adv]]))
 
 
 def batch(rows: int = 1, terminated=(F,), truncated=(F,), next_tele=(T, T, F), actions=((0, 2),)) -> Batch:
@@ -167,9 +168,31 @@ def test_mean_dueling_target():
 
 
 def test_split_rewards_target_in_the_learner():
-    learner = paper_learner("bddqn", branch_rewards="split")
-    # transport: 0.5 + 0.8 * (-2) = -1.1; tele: 0.25 + 0.8 * (-3) = -2.15
-    assert learner.td_target(batch()).tolist() == [[pytest.approx(-1.1), pytest.approx(-2.15)]]
+    learner = Learner(
+        agent(algo="bddqn", gamma=0.8, branch_rewards="split", value_streams="per_branch"), OBS_DIM, DIMS
+    )
+    # per-branch values: online V = (0, 0), target V = (1, 2); advantages as paper_learner's
+    set_constant(learner.online, (0.0, 0.0), [0, 1, 0, 0, 0], [2, 0, 5])
+    set_constant(learner.target, (1.0, 2.0), [3, 0, 0, 0, 0], [0, 4, 9])
+    # a*: transport 1, tele 0 (2 is masked in s'); Q^-: transport 1 + 0 - 3 = -2, tele 2 + 0 - 4 = -2 (its own V)
+    # transport: 0.5 + 0.8 * (-2) = -1.1; tele: 0.25 + 0.8 * (-2) = -1.35
+    assert learner.td_target(batch()).tolist() == [[pytest.approx(-1.1), pytest.approx(-1.35)]]
+
+
+def test_split_rewards_need_a_value_stream_per_branch():
+    with pytest.raises(ConfigError, match="value_streams = 'per_branch'"):
+        agent(branch_rewards="split")
+
+
+def test_per_branch_values_have_their_own_streams():
+    net = BranchingDuelingNet(OBS_DIM, (5, 3), (8, 8), 4, 4, per_branch_value=True)
+    value, adv = net(torch.zeros(2, OBS_DIM))
+    assert value.shape == (2, 2, 1) and adv.shape == (2, 2, 5)
+    assert net.trunk_grad_scale == 0.25  # 4 streams into the trunk
+    shared = BranchingDuelingNet(OBS_DIM, (5, 3), (8, 8), 4, 4)
+    assert shared(torch.zeros(2, OBS_DIM))[0].shape == (2, 1, 1) and shared.trunk_grad_scale == pytest.approx(
+        1 / 3
+    )
 
 
 @pytest.mark.parametrize(("loss", "expected"), [("mse", 1.3125), ("huber", 0.578125)])
@@ -283,4 +306,4 @@ def test_same_seed_same_learner_bit_for_bit():
 
 def test_ddqn_refuses_split_rewards():
     with pytest.raises(ValueError, match="split"):
-        Learner(agent(algo="ddqn", branch_rewards="split"), OBS_DIM, DIMS)
+        Learner(agent(algo="ddqn", branch_rewards="split", value_streams="per_branch"), OBS_DIM, DIMS)

@@ -55,24 +55,38 @@ def test_rank_ties_keep_the_nearest_first():
 def test_full_bs_refuses_and_the_uav_takes_its_best_vacant_candidate():
     # quota 1: UAVs 0 and 1 both want BS 7; UAV 1 is served first and gets it; UAV 0 falls back to BS 2
     cand = np.array([[[7, 2, -1], [7, -1, -1]]])
+    wr = _wr_of(cand)
     order = np.array([[1, 0]])
-    out = resolve_association(np.array([[0, 0]]), cand, order, 1, 8)
+    out = resolve_association(np.array([[0, 0]]), cand, wr, order, 1, 8)
     assert out.tolist() == [[2, 7]]
     # served the other way round, UAV 1 has no vacant candidate left: disconnected (an outage)
-    out = resolve_association(np.array([[0, 0]]), cand, np.array([[0, 1]]), 1, 8)
+    out = resolve_association(np.array([[0, 0]]), cand, wr, np.array([[0, 1]]), 1, 8)
     assert out.tolist() == [[7, -1]]
+
+
+def _wr_of(cand):
+    """WR falling with the list index (a WR-ranked list); -inf at the padding."""
+    return np.where(cand >= 0, 10.0 - np.arange(cand.shape[-1]), -np.inf)
+
+
+def test_the_fallback_takes_the_best_wr_vacant_candidate_whatever_the_list_order():
+    # a list in another order than WR's (association.candidate_order): BS 3 has the best WR but sits at index 2
+    cand = np.array([[[7, 2, 3]]])
+    wr = np.array([[[1.0, 2.0, 5.0]]])
+    out = resolve_association(np.array([[4]]), cand, wr, np.array([[0]]), 5, 8)  # index 4 is masked
+    assert out.tolist() == [[3]]
 
 
 def test_quota_of_five_refuses_a_sixth_uav():
     cand = np.tile(np.array([[3, -1]]), (6, 1))[None]
-    out = resolve_association(np.zeros((1, 6), np.int64), cand, np.arange(6)[None], 5, 4)
+    out = resolve_association(np.zeros((1, 6), np.int64), cand, _wr_of(cand), np.arange(6)[None], 5, 4)
     assert sorted(out[0].tolist()) == [-1, 3, 3, 3, 3, 3]
     assert serving_load(out, 4).tolist() == [[0, 0, 0, 5]]
 
 
 def test_masked_index_falls_back_and_dead_uavs_get_nothing():
     cand = np.array([[[5, 1, -1], [5, -1, -1]]])
-    out = resolve_association(np.array([[2, -1]]), cand, np.array([[0, 1]]), 5, 6)
+    out = resolve_association(np.array([[2, -1]]), cand, _wr_of(cand), np.array([[0, 1]]), 5, 6)
     # index 2 is padding (masked): the best-WR vacant candidate, slot 0 -> BS 5; UAV 1 is not alive
     assert out.tolist() == [[5, -1]]
 

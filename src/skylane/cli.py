@@ -12,8 +12,12 @@ import typer
 app = typer.Typer(no_args_is_help=True, add_completion=False, help="skylane: UAVs on an aerial highway.")
 config_app = typer.Typer(no_args_is_help=True, help="Show or validate a skylane config (TOML).")
 plot_app = typer.Typer(no_args_is_help=True, help="Figures of the models.")
+study_app = typer.Typer(
+    no_args_is_help=True, help="Studies beyond the paper (the design choices it leaves open)."
+)
 app.add_typer(config_app, name="config")
 app.add_typer(plot_app, name="plot")
+app.add_typer(study_app, name="study")
 
 
 def _fail(message: str) -> None:
@@ -84,13 +88,14 @@ def _register_layer_commands() -> None:
     """The agents', renderer's and experiments' commands (their modules import the heavy libraries lazily)."""
     from skylane.agents.commands import evaluate_command, train_command
     from skylane.env.render import render_command
-    from skylane.experiments.commands import reproduce_command, sweep_command
+    from skylane.experiments.commands import reproduce_command, study_ablations_command, sweep_command
 
     app.command("train")(train_command)
     app.command("evaluate")(evaluate_command)
     app.command("render")(render_command)
     app.command("sweep")(sweep_command)
     app.command("reproduce")(reproduce_command)
+    study_app.command("ablations")(study_ablations_command)
 
 
 _register_layer_commands()

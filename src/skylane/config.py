@@ -66,9 +66,15 @@ def param(
     lo_open: bool = False,
     choices: tuple[Any, ...] | None = None,
     doc: str = "",
+    option: bool = False,
 ) -> Any:
-    """A config field with its allowed range (``lo`` inclusive unless ``lo_open``; ``hi`` inclusive)."""
-    meta = {"lo": lo, "hi": hi, "lo_open": lo_open, "choices": choices, "doc": doc}
+    """A config field with its allowed range (``lo`` inclusive unless ``lo_open``; ``hi`` inclusive).
+
+    ``option``: a design choice the paper leaves open, added after results were recorded; at its default (the
+    paper-faithful behaviour) it is left out of :meth:`_Section.identity_dict`, so that the results recorded before
+    it existed keep their identity (skylane.experiments' cell keys, a checkpoint's resume check).
+    """
+    meta = {"lo": lo, "hi": hi, "lo_open": lo_open, "choices": choices, "doc": doc, "option": option}
     if isinstance(default, (list, tuple)):
         frozen = tuple(tuple(v) if isinstance(v, list) else v for v in default)
         return field(default_factory=lambda: frozen, metadata=meta)
@@ -161,6 +167,17 @@ class _Section:
                 out[f.name] = v
         return out
 
+    def identity_dict(self) -> dict[str, Any]:
+        """:meth:`to_dict` without the ``option`` fields that are at their default (see :func:`param`)."""
+        out = self.to_dict()
+        for f in dataclasses.fields(self):
+            v = getattr(self, f.name)
+            if isinstance(v, _Section):
+                out[f.name] = v.identity_dict()
+            elif f.metadata.get("option") and v == f.default:
+                out.pop(f.name, None)
+        return out
+
 
 @dataclass(frozen=True)
 class AreaConfig(_Section):
@@ -241,11 +258,24 @@ class UavConfig(_Section):
         (5.0, 10.0, 15.0, 20.0), lo=0.0, hi=100.0, doc="DiscreteMetaAction target speeds; v_min, v_max = ends"
     )
     spawn_x_m: tuple[float, float] = param((300.0, 500.0), lo=0.0, doc="x range of the initial placement, m")
+    target_speed_mode: str = param(
+        "spawn",
+        choices=("spawn", "cap"),
+        option=True,
+        doc="spawn: v sets the spawn speed and spacing only (the paper as built); cap: also the UAVs' top speed "
+        "(FASTER stops at v), so v is a speed limit, as the paper's 'target speed' reads",
+    )
 
     def _check(self) -> None:
         if len(self.target_speeds) < 1 or list(self.target_speeds) != sorted(set(self.target_speeds)):
             raise ConfigError(
                 "target_speeds", list(self.target_speeds), "a non-empty, strictly increasing list"
+            )
+        if self.target_speed_mode == "cap" and self.target_speed not in self.target_speeds:
+            raise ConfigError(
+                "target_speed",
+                self.target_speed,
+                f"one of target_speeds {list(self.target_speeds)} when target_speed_mode = 'cap' (v is a set-point)",
             )
         if not self.spawn_x_m[0] < self.spawn_x_m[1]:
             raise ConfigError("spawn_x_m", list(self.spawn_x_m), "[lo, hi] with lo < hi")
@@ -257,6 +287,11 @@ class UavConfig(_Section):
     @property
     def v_max(self) -> float:
         return self.target_speeds[-1]
+
+    @property
+    def top_speed(self) -> float:
+        """The fastest set-point a UAV may fly: v_max, or v itself when target_speed_mode = 'cap'."""
+        return self.target_speed if self.target_speed_mode == "cap" else self.v_max
 
 
 @dataclass(frozen=True)
@@ -299,6 +334,21 @@ class AssociationConfig(_Section):
     ping_pong_slots: int = param(
         3, lo=1, hi=1000, doc="a handover back within this many slots is a ping-pong"
     )
+    candidate_order: str = param(
+        "wr",
+        choices=("wr", "serving_first", "stable"),
+        option=True,
+        doc="the tele action's index order: wr (by weighted rate, the paper); serving_first (the serving BS at "
+        "index 0, the rest by WR); stable (a candidate keeps its index while it stays one, new ones fill free "
+        "indices by WR)",
+    )
+    exit_hysteresis_db: float = param(
+        0.0,
+        lo=0.0,
+        hi=100.0,
+        option=True,
+        doc="the serving BS leaves the candidate set only below gamma_th minus this, dB (0: the paper)",
+    )
 
 
 @dataclass(frozen=True)
@@ -309,6 +359,14 @@ class RewardConfig(_Section):
     w2: float = param(0.7, lo=0.0, hi=1.0, doc="collision weight of r_tran")
     w3: float = param(1.0, lo=0.0, hi=1.0, doc="weight of r_tele")
     sir_ref_db: float = param(5.0, lo=-50.0, hi=50.0, doc="SIR at which the normalised rate R~ reaches 1, dB")
+    handover_cost: str = param(
+        "cumulative",
+        choices=("cumulative", "per_event"),
+        option=True,
+        doc="what r_tele charges for handovers: cumulative (Eq. 14, R~ (1 - min(1, H / t))) or per_event "
+        "(R~ (1 - c eta), c = handover_penalty, only in the slot of a handover); metrics always use Eq. 14",
+    )
+    handover_penalty: float = param(0.5, lo=0.0, hi=1.0, option=True, doc="c of handover_cost = 'per_event'")
 
     def _check(self) -> None:
         if self.w1 + self.w2 <= 0:
@@ -373,9 +431,28 @@ class AgentConfig(_Section):
         "max", choices=("max", "mean"), doc="aggregation: max (paper Eq. 15) or mean (BDQ paper)"
     )
     loss: str = param("mse", choices=("mse", "huber"), doc="per-branch TD loss")
-    branch_rewards: str = param("sum", choices=("sum", "split"), doc="sum: r_tran + r_tele; split: ablation")
+    branch_rewards: str = param(
+        "sum",
+        choices=("sum", "split"),
+        doc="sum: r_tran + r_tele (Eq. 16); split: the transport branch learns r_tran, the tele branch r_tele "
+        "(needs value_streams = 'per_branch')",
+    )
+    value_streams: str = param(
+        "shared",
+        choices=("shared", "per_branch"),
+        option=True,
+        doc="shared: one V(s) for every branch (the paper, Eq. 15); per_branch: a V_d(s) per branch",
+    )
     n_envs: int = param(1, lo=1, hi=65536, doc="environment copies used for training")
     device: str = param("auto", choices=("auto", "cpu", "cuda"), doc="torch device")
+
+    def _check(self) -> None:
+        # one V(s) cannot equal both the transport and the tele return, and Q_d(s, a*) = V(s) in every branch:
+        # split branch rewards are well-posed only with a value stream per branch
+        if self.branch_rewards == "split" and self.value_streams != "per_branch":
+            raise ConfigError(
+                "branch_rewards", "split", "'sum', or 'split' together with value_streams = 'per_branch'"
+            )
 
 
 @dataclass(frozen=True)

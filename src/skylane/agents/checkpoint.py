@@ -75,7 +75,7 @@ def fingerprint(data: Any) -> str:
 
 def architecture(agent: Any, obs_dim: int, action_dims: tuple[int, int]) -> dict[str, Any]:
     """What fixes the network's parameter shapes and meaning (``agent`` is a skylane.config.AgentConfig)."""
-    return {
+    arch = {
         "algo": agent.algo,
         "obs_dim": int(obs_dim),
         "action_dims": [int(n) for n in action_dims],
@@ -84,6 +84,11 @@ def architecture(agent: Any, obs_dim: int, action_dims: tuple[int, int]) -> dict
         "advantage_hidden": int(agent.advantage_hidden),
         "dueling": agent.dueling,
     }
+    if (
+        agent.value_streams != "shared"
+    ):  # recorded only where it differs, so older checkpoints keep their record
+        arch["value_streams"] = agent.value_streams
+    return arch
 
 
 def config_differences(stored: dict[str, Any], current: dict[str, Any], prefix: str = "") -> list[str]:

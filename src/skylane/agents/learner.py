@@ -244,7 +244,12 @@ class Learner:
         with torch.random.fork_rng(devices=[]):
             torch.manual_seed(seed)
             net = BranchingDuelingNet(
-                obs_dim, self.layout.branch_sizes, agent.hidden, agent.value_hidden, agent.advantage_hidden
+                obs_dim,
+                self.layout.branch_sizes,
+                agent.hidden,
+                agent.value_hidden,
+                agent.advantage_hidden,
+                per_branch_value=agent.value_streams == "per_branch",
             )
         self.online = net.to(self.device)
         # BDQN has no target network (the paper's footnote to Eq. 16): the online net also evaluates a'.

@@ -53,6 +53,10 @@ class BranchingDuelingNet(nn.Module):
     The gradient entering the trunk from the D + 1 streams is rescaled by 1 / (D + 1), as the BDQ paper does,
     so that adding branches does not inflate the trunk's effective learning rate.
 
+    ``per_branch_value`` (agent.value_streams = "per_branch", not in the paper): one value stream V_d(s) per
+    branch instead of a shared V(s), D + D streams (and the trunk's gradient scaled by 1 / 2D), so that each
+    branch can learn its own return, which split branch rewards need.
+
     The D + 1 streams are computed together: their hidden layers as one wide layer, their output layers as one
     block-diagonal layer (off-block weights masked to zero, so they neither carry signal nor receive
     gradient). That is exactly D + 1 separate two-layer MLPs, initialised like them, in 2 GEMMs instead of 2
@@ -66,6 +70,7 @@ class BranchingDuelingNet(nn.Module):
         hidden: Sequence[int] = (256, 256),
         value_hidden: int = 128,
         advantage_hidden: int = 128,
+        per_branch_value: bool = False,
     ):
         super().__init__()
         if obs_dim < 1 or not branch_sizes or min(branch_sizes) < 1 or not hidden:
@@ -80,10 +85,12 @@ class BranchingDuelingNet(nn.Module):
         for n_in, n_out in itertools.pairwise(widths):
             layers += [Dense(n_in, n_out), nn.ReLU()]
         self.trunk = nn.Sequential(*layers)
-        self.trunk_grad_scale = 1.0 / (len(self.branch_sizes) + 1)
+        n_branches = len(self.branch_sizes)
+        self.n_values = n_branches if per_branch_value else 1
+        self.trunk_grad_scale = 1.0 / (self.n_values + n_branches)
 
-        stream_in = [int(value_hidden)] + [int(advantage_hidden)] * len(self.branch_sizes)
-        stream_out = [1, *self.branch_sizes]
+        stream_in = [int(value_hidden)] * self.n_values + [int(advantage_hidden)] * n_branches
+        stream_out = [1] * self.n_values + list(self.branch_sizes)
         self.streams_hidden = Dense(widths[-1], sum(stream_in))
         self.streams_out = Dense(sum(stream_in), sum(stream_out))
         block = torch.zeros(sum(stream_in), sum(stream_out))
@@ -102,15 +109,15 @@ class BranchingDuelingNet(nn.Module):
         # advantages padded to the widest branch: column index of each (branch, sub-action) in the output layer;
         # entries past a branch's size repeat its last column (the learner masks them as invalid)
         width = max(self.branch_sizes)
-        starts = torch.cumsum(torch.tensor([1, *self.branch_sizes[:-1]]), 0)
+        starts = torch.cumsum(torch.tensor([self.n_values, *self.branch_sizes[:-1]]), 0)
         sizes = torch.tensor(self.branch_sizes)
         index = starts[:, None] + torch.minimum(torch.arange(width)[None, :], sizes[:, None] - 1)
         self.register_buffer("advantage_index", index, persistent=False)
 
     def forward(self, obs: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
-        """``obs`` [B, obs_dim] -> (V [B, 1, 1], A [B, D, width]): A[:, d, :n_d] is branch d's advantages, the
-        rest padding."""
+        """``obs`` [B, obs_dim] -> (V [B, 1, 1] shared, or [B, D, 1] per branch; A [B, D, width]): A[:, d, :n_d] is
+        branch d's advantages, the rest padding."""
         features = self.trunk(obs)
         hidden = torch.relu(self.streams_hidden(features))
         out = torch.addmm(self.streams_out.bias, hidden, self.streams_out.weight * self.block_mask)
-        return out[:, None, :1], out[:, self.advantage_index]
+        return out[:, : self.n_values, None], out[:, self.advantage_index]

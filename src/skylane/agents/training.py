@@ -86,8 +86,9 @@ def _default_core(config: SkylaneConfig, n_envs: int) -> Any:
 
 
 def _resume_fingerprint(config: SkylaneConfig) -> dict[str, Any]:
-    """The config a resumed run must share with its checkpoint: everything but the device it runs on."""
-    data = config.to_dict()
+    """The config a resumed run must share with its checkpoint: everything but the device it runs on (options at
+    their defaults left out, as in cell keys, so that runs checkpointed before an option existed resume)."""
+    data = config.identity_dict()
     data["agent"] = {k: v for k, v in data["agent"].items() if k != "device"}
     return data
 

@@ -5,13 +5,14 @@ with numba: the per-UAV loops are short (n_uavs, n_rf) and sequential by nature 
 order), which is exactly what NumPy vectorises badly and numba does well.
 """
 
-from skylane.association.candidates import candidate_sets, rank_candidates, weighted_rate
+from skylane.association.candidates import candidate_sets, order_candidates, rank_candidates, weighted_rate
 from skylane.association.handover import HandoverBook
 from skylane.association.quota import resolve_association, serving_load
 
 __all__ = [
     "HandoverBook",
     "candidate_sets",
+    "order_candidates",
     "rank_candidates",
     "resolve_association",
     "serving_load",

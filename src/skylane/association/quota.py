@@ -25,7 +25,7 @@ def serving_load(serving: np.ndarray, n_bs: int) -> np.ndarray:
 
 
 @nb.njit(cache=True)
-def _resolve(choice, cand, order, quota, n_bs, out):
+def _resolve(choice, cand, wr, order, quota, n_bs, out):
     n_envs, n_uavs, n_rf = cand.shape
     taken = np.zeros(n_bs, dtype=np.int64)
     for e in range(n_envs):
@@ -38,26 +38,26 @@ def _resolve(choice, cand, order, quota, n_bs, out):
                 continue
             if a < n_rf and cand[e, k, a] != NO_BS and taken[cand[e, k, a]] < quota:
                 out[e, k] = cand[e, k, a]
-            else:  # full, or a masked index: the best-WR vacant candidate (lists are WR-ordered)
+            else:  # full, or a masked index: the best-WR vacant candidate (the first of equals in list order)
+                best = -np.inf
                 for s in range(n_rf):
                     i = cand[e, k, s]
-                    if i != NO_BS and taken[i] < quota:
-                        out[e, k] = i
-                        break
+                    if i != NO_BS and taken[i] < quota and (out[e, k] == NO_BS or wr[e, k, s] > best):
+                        out[e, k], best = i, wr[e, k, s]
             if out[e, k] != NO_BS:
                 taken[out[e, k]] += 1
 
 
 def resolve_association(
-    choice: np.ndarray, cand: np.ndarray, order: np.ndarray, quota: int, n_bs: int
+    choice: np.ndarray, cand: np.ndarray, wr: np.ndarray, order: np.ndarray, quota: int, n_bs: int
 ) -> np.ndarray:
     """The BS each UAV is served by after this slot's communication actions.
 
     All UAVs act at once; they are served one by one in ``order`` ([E, U], a permutation per env copy drawn each slot).
-    A UAV whose chosen candidate (``choice`` [E, U], an index into its WR-ordered list ``cand`` [E, U, n_rf]; -1 for a
-    UAV that is not alive) is full, or whose index is masked, takes its best-WR vacant candidate; with none it is
-    disconnected (-1, an outage). No BS ends with more than ``quota`` UAVs.
+    A UAV whose chosen candidate (``choice`` [E, U], an index into its list ``cand`` [E, U, n_rf], of weighted rates
+    ``wr``; -1 for a UAV that is not alive) is full, or whose index is masked, takes its best-WR vacant candidate;
+    with none it is disconnected (-1, an outage). No BS ends with more than ``quota`` UAVs.
     """
     out = np.empty(choice.shape, dtype=np.int64)
-    _resolve(choice, cand, order, int(quota), int(n_bs), out)
+    _resolve(choice, cand, wr, order, int(quota), int(n_bs), out)
     return out

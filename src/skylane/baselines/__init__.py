@@ -16,7 +16,8 @@ geometry (``core.sir_db``, ``core.d3d_m``) and the BS loads (``core.load``).
 
 Transport rules (``NAME@TRANSPORT`` names a combination, e.g. ``a3@vmax``): ``autopilot`` (the default: IDM + MOBIL
 at the UAV's own set-point, the target speed v it spawned with), ``vmax`` (the same autopilot with its set-point at
-v_max: the speed the learned agents fly at, so that rules and learned agents can be compared at equal transport),
+v_max, or at v where v caps the speed: the speed the learned agents fly at, so that rules and learned agents can be
+compared at equal transport),
 ``idle`` and ``random`` (meta-actions).
 """
 
@@ -112,7 +113,7 @@ class RulePolicy:
         if self.transport == "autopilot":
             autopilot = np.ones(shape, dtype=bool)
         elif self.transport == "vmax":  # the core's autopilot at these set-points (m/s)
-            autopilot = np.full(shape, core.config.uavs.v_max)
+            autopilot = np.full(shape, core.config.uavs.top_speed)
         return actions, autopilot
 
 

@@ -26,6 +26,7 @@ import numpy as np
 from skylane.association import (
     HandoverBook,
     candidate_sets,
+    order_candidates,
     rank_candidates,
     resolve_association,
     serving_load,
@@ -34,7 +35,7 @@ from skylane.association import (
 from skylane.association.candidates import NO_BS
 from skylane.config import SkylaneConfig
 from skylane.env.observation import build_observations, observation_bounds, observation_size
-from skylane.env.reward import comm_reward, transport_reward
+from skylane.env.reward import comm_reward, comm_reward_per_event, transport_reward
 from skylane.radio import link_budget, normalised_rate
 from skylane.traffic import (
     TrafficParams,
@@ -60,7 +61,9 @@ class StepResult(NamedTuple):
     next_obs: np.ndarray  # [E, U, D]: the true successor of this step, before any reset
     next_mask: np.ndarray
     r_tran: np.ndarray  # [E, U] float32 in [0, 1]
-    r_tele: np.ndarray  # [E, U] float32 in [0, 1]
+    r_tele: (
+        np.ndarray
+    )  # [E, U] float32 in [0, 1]: the learner's (reward.handover_cost); the metrics count Eq. 14
     terminated: np.ndarray  # [E, U] bool: collided this slot
     truncated: np.ndarray  # [E, U] bool: time limit reached this slot
     valid: np.ndarray  # [E, U] bool: the UAV was flying during this step (a real transition)
@@ -103,6 +106,7 @@ def _traffic_params(config: SkylaneConfig) -> TrafficParams:
         vehicle_length=uav.length_m,
         vehicle_width=uav.width_m,
         target_speeds=uav.target_speeds,
+        top_speed=uav.top_speed if uav.target_speed_mode == "cap" else None,
         simulation_frequency=ep.simulation_frequency,
         policy_frequency=ep.policy_frequency,
     )
@@ -248,18 +252,27 @@ class AerialHighwayCore:
         choice = np.where(valid, actions[..., 1], -1)
         order = self._service_order()
         old = self.serving
-        self.serving = resolve_association(choice, self.cand, order, cfg.association.quota, self.n_bs)
+        self.serving = resolve_association(
+            choice, self.cand, self.wr, order, cfg.association.quota, self.n_bs
+        )
         self.slot += 1
         handover = self.book.record(old, self.serving, self.slot, cfg.association.ping_pong_slots)
         xi = self.book.ho_probability(self.slot)
 
-        # 2. communication reward on the serving link of the geometry the UAVs observed (Eq. 14)
+        # 2. communication reward on the serving link of the geometry the UAVs observed (Eq. 14); the metrics always
+        # count Eq. 14, whatever reward.handover_cost the learner is given
         connected = self.serving != NO_BS
         link = self._link_rows + np.maximum(self.serving, 0)  # flat index of each UAV's serving link
         sir0 = self.sir_db.reshape(-1)[link]
         rate0 = np.where(connected, self.rate_bps.reshape(-1)[link], 0.0)
-        r_tele = comm_reward(normalised_rate(sir0, cfg.reward.sir_ref_db), xi, connected, cfg.reward.w3)
-        r_tele = np.where(valid, r_tele, 0.0).astype(np.float32)
+        norm_rate = normalised_rate(sir0, cfg.reward.sir_ref_db)
+        r_comm = np.where(valid, comm_reward(norm_rate, xi, connected, cfg.reward.w3), 0.0).astype(np.float32)
+        r_tele = r_comm
+        if cfg.reward.handover_cost == "per_event":
+            r_tele = comm_reward_per_event(
+                norm_rate, handover, connected, cfg.reward.w3, cfg.reward.handover_penalty
+            )
+            r_tele = np.where(valid, r_tele, 0.0).astype(np.float32)
 
         # 3. transport: meta-actions at the first substep, then the slot's physics
         meta = np.full((E, self.n_vehicles), -1, dtype=np.int64)
@@ -281,7 +294,7 @@ class AerialHighwayCore:
         self.traffic.active &= ~self.traffic.crashed  # a collided UAV leaves the airspace
         self.serving = np.where(flying, self.serving, NO_BS)  # ... and frees its BS
 
-        self._tally(valid, r_tran, r_tele, speed, rate0, sir0, connected, collided)
+        self._tally(valid, r_tran, r_comm, speed, rate0, sir0, connected, collided)
 
         # 5. link budget, candidates and observation at the new positions
         self.alive = flying
@@ -332,13 +345,25 @@ class AerialHighwayCore:
         los_u, shadow_n = self._radio_draws(envs)
         lb = link_budget(self.radio_params, self.bs_xy[sel], xyz, los_u=los_u, shadow_n=shadow_n)
         alive = self.alive[sel]
-        cand = candidate_sets(
-            lb.d3d_m, lb.sir_db, alive, self.n_rf, cfg.association.d_th_m, cfg.association.gamma_th_db
-        )
         serving = self.serving[sel]
+        assoc = cfg.association
+        cand = candidate_sets(
+            lb.d3d_m,
+            lb.sir_db,
+            alive,
+            self.n_rf,
+            assoc.d_th_m,
+            assoc.gamma_th_db,
+            serving,
+            assoc.exit_hysteresis_db,
+        )
         load = serving_load(serving, self.n_bs)
-        wr = weighted_rate(lb.rate_bps, cand, serving, load, cfg.association.ho_penalty)
+        wr = weighted_rate(lb.rate_bps, cand, serving, load, assoc.ho_penalty)
         cand, wr = rank_candidates(cand, wr)
+        if assoc.candidate_order != "wr":
+            # the last slot's lists, for "stable"; none at the start of an episode
+            previous = np.where((self.slot[sel] == 0)[:, None, None], NO_BS, self.cand[sel])
+            cand, wr = order_candidates(cand, wr, serving, previous, assoc.candidate_order)
         self.d3d_m[sel], self.sir_db[sel], self.rate_bps[sel] = lb.d3d_m, lb.sir_db, lb.rate_bps
         self.cand[sel], self.wr[sel], self.load[sel] = cand, wr, load
 

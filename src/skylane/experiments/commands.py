@@ -13,7 +13,7 @@ from typing import Annotated
 
 import typer
 
-__all__ = ["reproduce_command", "sweep_command"]
+__all__ = ["reproduce_command", "study_ablations_command", "sweep_command"]
 
 Backend = Annotated[str, typer.Option(help="local (worker processes, one per core) or ray")]
 Address = Annotated[
@@ -81,7 +81,6 @@ def sweep_command(
     traceback and the others go on. Results: OUT/cells/*, OUT/train_episodes.csv, OUT/eval_episodes.csv.
     """
     from skylane.config import ConfigError, load_config
-    from skylane.experiments.executors import make_executor
     from skylane.experiments.grid import GridSpec, load_grid, seeds_from
     from skylane.experiments.store import ResultStore
     from skylane.experiments.sweep import run_sweep
@@ -107,14 +106,7 @@ def sweep_command(
             status = "done" if store.is_done(cell) else "failed" if store.is_failed(cell) else "pending"
             typer.echo(f"{cell.key}  {cell.label:<28} {status}")
         return
-    try:
-        executor = (
-            make_executor(backend, workers=workers, address=address)
-            if store.pending(cells, retry_failed)
-            else None
-        )
-    except (RuntimeError, ValueError) as err:
-        _fail(str(err))
+    executor = _executor(backend, workers, address) if store.pending(cells, retry_failed) else None
     with _resumable(out):
         try:
             report = run_sweep(
@@ -164,11 +156,19 @@ def reproduce_command(
             "and learned cells with their policy.pt), checking that their metrics come out again"
         ),
     ] = False,
+    variant: Annotated[
+        str | None,
+        typer.Option(
+            help="run the paper's experiments under a variant of `skylane study ablations` (its overrides)"
+        ),
+    ] = None,
+    variants: Annotated[
+        Path | None, typer.Option(help="a TOML file of variants beside skylane's own (see `skylane study`)")
+    ] = None,
 ):
     """Re-run the paper's Fig. 3, 4 and 5 experiments, draw every panel and write OUT/REPORT.md, which says
     claim by claim (SPEC.md section 9) whether it holds. Re-running the same command resumes it;
     --report-only looks at a run in progress."""
-    from skylane.experiments.executors import make_executor
     from skylane.experiments.reproduce import FULL, QUICK, reproduce
 
     if quick and full:
@@ -179,15 +179,21 @@ def reproduce_command(
     }
     if changes:
         budget = dataclasses.replace(budget, name=f"{budget.name} (modified)", **changes)
-    out = out or Path("results") / budget.name.split()[0]
+    base = None
+    if variant is not None or variants is not None:
+        from skylane.experiments.study import load_variants
+
+        try:
+            known = load_variants(variants)
+        except (ValueError, OSError) as err:
+            _fail(str(err))
+        if variant not in known:
+            _fail(f"--variant {variant!r} is unknown: allowed {', '.join(known)}")
+        base = known[variant].config()
+    out = out or Path("results") / "-".join([budget.name.split()[0], *([variant] if variant else [])])
     if report_only and not (out / "cells").is_dir():
         _fail(f"{out} holds no reproduction to report on (no {out / 'cells'} folder)")
-    executor = None
-    if not report_only:
-        try:
-            executor = make_executor(backend, workers=workers, address=address)
-        except (RuntimeError, ValueError) as err:
-            _fail(str(err))
+    executor = None if report_only else _executor(backend, workers, address)
     from skylane.experiments.runner import ReevaluationError
 
     with _resumable(out):
@@ -201,6 +207,7 @@ def reproduce_command(
                 retry_failed=retry_failed,
                 report_only=report_only,
                 reevaluate=reevaluate,
+                base=base,
             )
         except ReevaluationError as err:
             _fail(str(err), code=1)
@@ -216,3 +223,99 @@ def reproduce_command(
     if sweep.failed:
         typer.echo(f"failed cells are recorded in {out}/cells/*/failed.json; re-run them with --retry-failed")
         raise typer.Exit(1)
+
+
+def study_ablations_command(
+    out: Annotated[Path, typer.Option(help="results folder (re-running resumes it)")],
+    quick: Annotated[
+        bool, typer.Option("--quick", help="the screening budget: 300 episodes, 2 seeds (default)")
+    ] = False,
+    full: Annotated[bool, typer.Option("--full", help="the paper's budget: 2000 episodes, 5 seeds")] = False,
+    variants: Annotated[
+        Path | None,
+        typer.Option(help="a TOML file of variants beside skylane's own (same names replace them)"),
+    ] = None,
+    only: Annotated[
+        list[str] | None, typer.Option("--variant", help="run only these variants (repeatable; default: all)")
+    ] = None,
+    bdqn: Annotated[
+        list[str] | None, typer.Option("--bdqn", help="also train BDQN under this variant (repeatable)")
+    ] = None,
+    episodes: Annotated[int | None, typer.Option(help="override the budget's training episodes")] = None,
+    seeds: Annotated[int | None, typer.Option(help="override the budget's number of seeds")] = None,
+    eval_episodes: Annotated[
+        int | None, typer.Option(help="override the budget's evaluation episodes")
+    ] = None,
+    n_bs: Annotated[
+        list[int] | None, typer.Option("--n-bs", help="BS counts (repeatable; default 5, 15, 25)")
+    ] = None,
+    backend: Backend = "local",
+    address: Address = None,
+    workers: Workers = None,
+    retry_failed: Annotated[bool, typer.Option(help="re-run cells recorded as failed")] = False,
+    progress: Annotated[bool, typer.Option(help="show a progress bar over cells")] = True,
+    list_variants: Annotated[bool, typer.Option("--list", help="list the variants and exit")] = False,
+):
+    """Train BDDQN under each variant (a named set of config overrides: skylane's own, and --variants FILE) and
+    measure it against the oracle's bounds beside SDB, A3 and A3@vmax: OUT/REPORT.md, OUT/summary.json, figures."""
+    from skylane.experiments.study import FULL, QUICK, load_variants, run_study
+
+    if quick and full:
+        _fail("choose one of --quick and --full")
+    try:
+        known = load_variants(variants)
+    except (ValueError, OSError) as err:
+        _fail(str(err))
+    if list_variants:
+        for v in known.values():
+            typer.echo(f"{v.name:<20} {v.doc}\n{'':<20} {v.describe()}")
+        return
+    unknown = set(only or ()) - set(known)
+    if unknown:
+        _fail(f"--variant {sorted(unknown)} unknown: allowed {', '.join(known)}")
+    chosen = [known[name] for name in only] if only else list(known.values())
+    budget = FULL if full else QUICK
+    changes = {
+        k: v
+        for k, v in (
+            ("episodes", episodes),
+            ("seeds", seeds),
+            ("eval_episodes", eval_episodes),
+            ("n_bs_values", tuple(n_bs) if n_bs else None),
+        )
+        if v
+    }
+    if changes:
+        budget = dataclasses.replace(budget, name=f"{budget.name} (modified)", **changes)
+    try:
+        executor = _executor(backend, workers, address)
+        with _resumable(out):
+            try:
+                sweep, report = run_study(
+                    out,
+                    chosen,
+                    budget,
+                    bdqn=bdqn or (),
+                    executor=executor,
+                    progress=progress,
+                    command=_command_line(),
+                    retry_failed=retry_failed,
+                )
+            finally:
+                executor.close()
+    except ValueError as err:
+        _fail(str(err))
+    typer.echo(f"report: {report}; summary: {out / 'summary.json'} ({len(sweep.failed)} failed cells)")
+    if sweep.failed:
+        typer.echo(f"failed cells are recorded in {out}/cells/*/failed.json; re-run them with --retry-failed")
+        raise typer.Exit(1)
+
+
+def _executor(backend: str, workers: int | None, address: str | None):
+    """The sweep's executor, or a clear error (a bad backend, Ray missing or unreachable)."""
+    from skylane.experiments.executors import make_executor
+
+    try:
+        return make_executor(backend, workers=workers, address=address)
+    except (RuntimeError, ValueError) as err:
+        _fail(str(err))

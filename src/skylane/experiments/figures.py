@@ -38,6 +38,11 @@ COLORS = {
 }
 STYLES = {10.0: "-", 20.0: "--"}
 SINGLE_ALGO_COLORS = ("tab:red", "tab:purple", "tab:brown", "tab:olive")
+# for groups without a colour of their own (a study's variants): none of them is a rule's (gray, red, purple)
+PALETTE = (
+    "tab:blue", "tab:orange", "tab:green", "tab:brown", "tab:pink", "tab:olive", "tab:cyan", "navy", "gold", "teal",
+    "lime", "maroon", "darkkhaki", "slateblue", "black", "salmon",
+)  # fmt: skip
 
 
 def _pyplot():
@@ -95,8 +100,10 @@ def _bars(
     positions: np.ndarray,
     width: float,
     floors: Sequence[np.ndarray] | None = None,
+    color: str | None = None,
 ) -> bool:
-    """Bars with CIs and per-seed dots; ``floors`` (per group, per seed): a bound drawn as a black tick."""
+    """Bars with CIs and per-seed dots; ``floors`` (per group, per seed): a bound drawn as a black tick; ``color``:
+    every bar's (default: the algorithm's)."""
     drawn = False
     for k, ((label, algo, values), x) in enumerate(zip(groups, positions, strict=True)):
         if floors is not None and floors[k].size:
@@ -106,7 +113,7 @@ def _bars(
             continue
         ci = bootstrap_ci(values, STATISTIC)
         err = np.array([[ci.point - ci.lo], [ci.hi - ci.point]])
-        ax.bar(x, ci.point, width, color=COLORS.get(algo, "tab:purple"), alpha=0.8, label=label)
+        ax.bar(x, ci.point, width, color=color or COLORS.get(algo, "tab:purple"), alpha=0.8, label=label)
         ax.errorbar(x, ci.point, yerr=err, color="k", capsize=3, lw=1)
         jitter = np.linspace(-width / 4, width / 4, values.size) if values.size > 1 else np.zeros(1)
         ax.plot(x + jitter, values, "k.", ms=3, alpha=0.6)
@@ -151,7 +158,9 @@ def _by_n_bs_panel(ax, results: Results, panel: Panel, n_bs_values: Sequence[int
         first = next((i for i, v in enumerate(values) if v.size), -1)
         groups = [(label if i == first else "_", s.algo, v) for i, v in enumerate(values)]
         x = np.arange(len(n_bs_values)) + (k - (len(panel.series) - 1) / 2) * width
-        drawn |= _bars(ax, groups, x, width, floors)
+        # an algorithm has its colour; other groups (a study's variants) take the palette's in series order
+        color = COLORS.get(s.algo) or PALETTE[k % len(PALETTE)]
+        drawn |= _bars(ax, groups, x, width, floors, color)
     if panel.floor_metric:
         ax.plot([], [], "k-", lw=2, label=f"{panel.floor_metric} (the floor on the same trajectories)")
     if borrowed:
@@ -180,6 +189,27 @@ def draw_panel(ax, results: Results, panel: Panel, window: int, n_bs_values: Seq
     ax.set_title(panel.title, fontsize=9)
     ax.set_ylabel(panel.ylabel, fontsize=8)
     ax.grid(alpha=0.3)
+
+
+def write_panels(
+    results: Results,
+    panels: Sequence[Panel],
+    out_dir: str | Path,
+    n_bs_values: Sequence[int],
+    window: int = 1,
+) -> list[Path]:
+    """One PNG and one PDF per panel (no overview), ``n_bs_values`` for every "by_n_bs" panel."""
+    plt = _pyplot()
+    out_dir = Path(out_dir)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    written: list[Path] = []
+    for panel in panels:
+        width = 3.0 + 0.45 * len(n_bs_values) * max(1, len(panel.series)) ** 0.5
+        fig, ax = plt.subplots(figsize=(max(5.0, width), 4.0))
+        draw_panel(ax, results, panel, window, n_bs_values)
+        written += _save(fig, out_dir / panel.name)
+        plt.close(fig)
+    return written
 
 
 def write_figures(

@@ -86,6 +86,7 @@ class Cell:
     episodes: int
     eval_episodes: int
     base: SkylaneConfig = field(default_factory=SkylaneConfig, compare=True, repr=False)
+    variant: str = ""  # the name of the base config in a study (skylane.experiments.study); "" elsewhere
 
     def __post_init__(self) -> None:
         _check_algo(self.algo, "algorithm")
@@ -108,7 +109,8 @@ class Cell:
 
     @property
     def label(self) -> str:
-        return f"{self.algo}-v{self.target_speed:g}-bs{self.n_bs}-s{self.seed}"
+        name = f"{self.algo}-v{self.target_speed:g}-bs{self.n_bs}-s{self.seed}"
+        return f"{self.variant}-{name}" if self.variant else name
 
     def config(self) -> SkylaneConfig:
         """The resolved config of this cell: the base config with the grid's axes applied (validated)."""
@@ -130,10 +132,11 @@ class Cell:
         """Everything the cell's result depends on, as plain JSON data (the input of :attr:`key`)."""
         return {
             "algo": self.algo,
-            "config": self.config().to_dict(),
+            "config": self.config().identity_dict(),  # options at their defaults left out: old keys stay
             "episodes": self.episodes,
             "eval": {"episodes": self.eval_episodes, "seed": self.eval_seed, "greedy": True},
             "skylane": skylane.__version__,
+            **({"variant": self.variant} if self.variant else {}),
         }
 
     @property
@@ -143,13 +146,14 @@ class Cell:
 
     def columns(self) -> dict[str, Any]:
         """The cell's columns in the tidy tables (one row per cell x episode)."""
-        return {
+        columns = {
             "cell": self.key,
             "algo": self.algo,
             "target_speed": self.target_speed,
             "n_bs": self.n_bs,
             "seed": self.seed,
         }
+        return {**columns, "variant": self.variant} if self.variant else columns
 
 
 def _as_list(name: str, value: Any, kind: type) -> tuple[Any, ...]:

@@ -58,9 +58,9 @@ def _apply_meta_actions(
     actions: np.ndarray,
     p: np.ndarray,
     target_speeds: np.ndarray,
+    top_index: int,
     lanes_count: int,
 ) -> int:
-    n_speeds = target_speeds.size
     # validate first so that a bad batch leaves the state untouched
     bad = 0
     for e in range(f.shape[0]):
@@ -80,7 +80,7 @@ def _apply_meta_actions(
             if a in (FASTER, SLOWER):
                 step = 1 if a == FASTER else -1
                 index = speed_to_index(fe[F_SPEED, v], target_speeds) + step
-                index = min(max(index, 0), n_speeds - 1)
+                index = min(max(index, 0), top_index)
                 ie[I_SPEED_INDEX, v] = index
                 fe[F_TARGET_SPEED, v] = target_speeds[index]
             elif a in (LANE_LEFT, LANE_RIGHT):
@@ -96,7 +96,7 @@ def apply_meta_actions(state: TrafficState, params: TrafficParams, actions: np.n
     """Apply one meta-action per vehicle: 0 LANE_LEFT, 1 IDLE, 2 LANE_RIGHT, 3 FASTER, 4 SLOWER, -1 none.
 
     ``MDPVehicle.act`` semantics: FASTER / SLOWER move the target-speed index from the index nearest to the
-    *current* speed; lane changes move the target lane by one, clipped at the outer lanes, if reachable.
+    *current* speed (FASTER at most to ``params.top_speed``'s index); lane changes move the target lane by one, clipped at the outer lanes, if reachable.
     Ignored for background, autopilot and inactive vehicles. Call it before :func:`step_slot`, which is
     where highway-env applies actions (first substep of the slot).
 
@@ -107,7 +107,14 @@ def apply_meta_actions(state: TrafficState, params: TrafficParams, actions: np.n
     if actions.dtype != np.int64:
         actions = actions.astype(np.int64)
     bad = _apply_meta_actions(
-        state.f, state.i, state.b, actions, params._packed, params._target_speeds, params.lanes_count
+        state.f,
+        state.i,
+        state.b,
+        actions,
+        params._packed,
+        params._target_speeds,
+        params._top_index,
+        params.lanes_count,
     )
     if bad:
         raise ValueError(

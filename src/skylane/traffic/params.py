@@ -70,6 +70,10 @@ class TrafficParams:
     """UAV body width [m] (highway-env's ``Vehicle.WIDTH``)."""
     target_speeds: tuple[float, ...] = (5.0, 10.0, 15.0, 20.0)
     """Evenly spaced set-points of FASTER / SLOWER [m/s] (``DiscreteMetaAction.target_speeds``)."""
+    top_speed: float | None = None
+    """The highest set-point FASTER may reach [m/s], one of ``target_speeds`` (None: the last; skylane's
+    ``uavs.target_speed_mode = "cap"``, not in highway-env). The speed grid itself stays whole, so speed_to_index
+    and the speed reward see the same set-points."""
     simulation_frequency: int = 15
     """Physics rate [Hz]; dt = 1 / simulation_frequency."""
     policy_frequency: int = 1
@@ -121,6 +125,7 @@ class TrafficParams:
 
     _packed: np.ndarray = field(init=False, repr=False, compare=False)
     _target_speeds: np.ndarray = field(init=False, repr=False, compare=False)
+    _top_index: int = field(init=False, repr=False, compare=False)
 
     def __post_init__(self) -> None:
         if not isinstance(self.lanes_count, (int, np.integer)) or not 1 <= self.lanes_count <= 1000:
@@ -200,6 +205,15 @@ class TrafficParams:
                 _check_range(f"lane_altitudes_m[{k}]", a, 0.0, 1e5)
             object.__setattr__(self, "lane_altitudes_m", alts)
         object.__setattr__(self, "target_speeds", tuple(float(s) for s in speeds))
+        top = len(speeds) - 1
+        if self.top_speed is not None:
+            hits = np.flatnonzero(speeds == float(self.top_speed))
+            if not hits.size:
+                raise ValueError(
+                    f"TrafficParams.top_speed = {self.top_speed!r} must be one of target_speeds {self.target_speeds}"
+                )
+            top = int(hits[0])
+        object.__setattr__(self, "_top_index", top)
 
         packed = np.empty(N_PARAMS, dtype=np.float64)
         packed[P_LANE0_Y] = self.lane0_y

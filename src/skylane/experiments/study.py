@@ -1,0 +1,405 @@
+"""``skylane study ablations``: the design choices the paper leaves open, trained and measured against the oracle.
+
+A *variant* is a named set of config overrides (``variants.toml`` beside this module, extended or replaced by name
+with the user's own file). The study trains BDDQN under each variant at v = 10 m/s and each of the budget's BS
+counts (and BDQN for the variants asked for), evaluates every greedy policy with skylane.oracle's bounds on its own
+trajectories, and evaluates the rule baselines (SDB, A3, A3@vmax, under the paper's config) on the same evaluation
+episodes. Every variant is measured the same way: comm return with the paper's Eq. 14 (cumulative xi), whatever the
+variant trains on (skylane.env.core's metrics), the oracle on the candidate sets its UAVs observed, transport with
+Eq. 13.
+
+It is a sweep (skylane.experiments.sweep): resumable, one cell per (variant, algorithm, BSs, seed), local workers
+or Ray. Outputs under DIR: ``cells/`` and the tidy tables, ``REPORT.md`` (per variant and BS count, IQM over seeds
+with 95% bootstrap CIs, and the goal check), ``figures/``, ``summary.json`` (one row per variant x n_bs, IQMs over
+seeds; rule rows named sdb, a3, a3@vmax) and ``study.json`` (provenance, budget, variants, the goal check).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import sys
+import time
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+from skylane.config import ConfigError, SkylaneConfig, atomic_write_text, from_dict
+from skylane.experiments.executors import Executor
+from skylane.experiments.grid import Cell, _merge
+from skylane.experiments.results import BOUND_METRICS, Results
+from skylane.experiments.runner import RunCell, train_and_evaluate
+from skylane.experiments.store import ResultStore, write_json
+from skylane.experiments.sweep import SweepReport, run_sweep
+
+if sys.version_info >= (3, 11):
+    import tomllib
+else:  # pragma: no cover
+    import tomli as tomllib
+
+__all__ = [
+    "FULL",
+    "QUICK",
+    "RULES",
+    "StudyBudget",
+    "Variant",
+    "load_variants",
+    "run_study",
+    "study_cells",
+]
+
+VARIANTS_FILE = Path(__file__).with_name("variants.toml")
+RULES = ("sdb", "a3", "a3@vmax")
+TARGET_SPEED = 10.0
+
+# The goal of the study: BDDQN at >= 95% of the oracle's comm return on its own trajectories at every BS count, with
+# transport >= 39.5 of 40, collisions <= 1% of UAVs and a lower HO rate than A3@vmax (at equal transport)
+GOAL_OPTIMALITY, GOAL_TRANSPORT, GOAL_COLLISIONS = 0.95, 39.5, 0.01
+
+
+@dataclass(frozen=True)
+class Variant:
+    """A named set of config overrides: ``overrides`` is a partial skylane config (nested tables)."""
+
+    name: str
+    doc: str = ""
+    overrides: Mapping[str, Any] = field(default_factory=dict)
+
+    def config(self, base: SkylaneConfig | None = None) -> SkylaneConfig:
+        """``base`` (default: the paper's) with this variant's overrides, validated."""
+        try:
+            return from_dict(SkylaneConfig, _merge((base or SkylaneConfig()).to_dict(), self.overrides))
+        except ConfigError as err:
+            raise ValueError(f"variant {self.name!r}: {err}") from None
+
+    def describe(self) -> str:
+        """The overrides as dotted assignments ("association.candidate_order = 'stable'")."""
+
+        def flat(prefix: str, table: Mapping[str, Any]) -> list[str]:
+            out = []
+            for key, value in table.items():
+                path = f"{prefix}.{key}" if prefix else key
+                out += flat(path, value) if isinstance(value, Mapping) else [f"{path} = {value!r}"]
+            return out
+
+        return ", ".join(flat("", self.overrides)) or "(the defaults)"
+
+
+def _read_variants(path: Path) -> dict[str, Variant]:
+    try:
+        data = tomllib.loads(path.read_text())
+    except tomllib.TOMLDecodeError as err:
+        raise ValueError(f"{path}: not valid TOML ({err})") from None
+    variants = {}
+    for name, table in data.items():
+        if not isinstance(table, Mapping) or set(table) - {"doc", "config"}:
+            raise ValueError(f"{path}: variant [{name}] must be a table with 'doc' and 'config' only")
+        variant = Variant(name, str(table.get("doc", "")), dict(table.get("config", {})))
+        variant.config()  # a bad override fails here, naming the variant and the field
+        variants[name] = variant
+    return variants
+
+
+def load_variants(path: str | Path | None = None) -> dict[str, Variant]:
+    """skylane's variants, then those of ``path`` (a TOML file of the same form, which may replace them by name)."""
+    variants = _read_variants(VARIANTS_FILE)
+    if path is not None:
+        variants |= _read_variants(Path(path))
+    return variants
+
+
+@dataclass(frozen=True)
+class StudyBudget:
+    """Training episodes per learned cell, seeds, evaluation episodes per cell, BS counts."""
+
+    name: str
+    episodes: int
+    seeds: int
+    eval_episodes: int
+    n_bs_values: tuple[int, ...] = (5, 15, 25)
+
+
+# quick: a screening budget (weak evidence, about 2 min per cell with two workers); full: the paper's
+QUICK = StudyBudget("quick", episodes=300, seeds=2, eval_episodes=32)
+FULL = StudyBudget("full", episodes=2000, seeds=5, eval_episodes=64)
+
+
+def study_cells(
+    variants: Sequence[Variant],
+    budget: StudyBudget,
+    bdqn: Sequence[str] = (),
+    base: SkylaneConfig | None = None,
+) -> list[Cell]:
+    """BDDQN per variant (BDQN too for the variants named in ``bdqn``), and the rules under ``base``, at v = 10 and
+    every BS count of the budget, for seeds 0..seeds-1 (every cell with seed s is evaluated on the same episodes)."""
+    names = {v.name for v in variants}
+    unknown = set(bdqn) - names
+    if unknown:
+        raise ValueError(f"--bdqn names variants that are not in the study: {sorted(unknown)}")
+    cells = []
+    for seed in range(budget.seeds):
+        for n_bs in budget.n_bs_values:
+            for variant in variants:
+                config = variant.config(base)
+                for algo in ("bddqn", "bdqn") if variant.name in bdqn else ("bddqn",):
+                    cells.append(
+                        Cell(
+                            algo,
+                            TARGET_SPEED,
+                            n_bs,
+                            seed,
+                            budget.episodes,
+                            budget.eval_episodes,
+                            config,
+                            variant.name,
+                        )
+                    )
+            for rule in RULES:
+                cells.append(
+                    Cell(rule, TARGET_SPEED, n_bs, seed, 0, budget.eval_episodes, base or SkylaneConfig())
+                )
+    return cells
+
+
+# ------------------------------------------------------------------------------------------------------- results
+METRICS = (
+    ("comm_optimality", "comm optimality", 100.0, "%"),
+    ("comm_return", "comm return", 1.0, ""),
+    ("ho_rate", "HO rate", 100.0, "%"),
+    ("min_ho_rate", "HO floor", 100.0, "%"),
+    ("transport_return", "transport return", 1.0, ""),
+    ("collision_rate", "collisions / UAV", 100.0, "%"),
+)
+
+
+def _group(row: Mapping[str, Any]) -> str:
+    """The study's name of a row's policy: the variant (BDDQN), "bdqn:<variant>", or the rule's name."""
+    variant = row.get("variant")
+    if not isinstance(variant, str) or not variant:
+        return str(row["algo"])
+    return variant if row["algo"] == "bddqn" else f"{row['algo']}:{variant}"
+
+
+def study_results(out_dir: str | Path) -> Results:
+    """The study's tidy tables with ``algo`` replaced by the group name (:func:`_group`), so that the per-seed
+    reductions (and the figure panels) select a variant like an algorithm."""
+    store = ResultStore(out_dir)
+    rows = {kind: [{**r, "algo": _group(r)} for r in store.table(kind)] for kind in ("train", "eval")}
+    return Results(rows["train"], rows["eval"])
+
+
+def _ci(results: Results, metric: str, group: str, n_bs: int):
+    from skylane.experiments.report import derived_interval
+
+    values = (
+        results.bound_values(metric, group, TARGET_SPEED, n_bs)[0]
+        if metric in BOUND_METRICS
+        else results.eval_values(metric, group, TARGET_SPEED, n_bs)
+    )
+    return derived_interval(lambda a: a, [values])
+
+
+def summary_rows(results: Results, groups: Sequence[str], n_bs_values: Sequence[int]) -> list[dict[str, Any]]:
+    """``summary.json``: one row per group x n_bs with the IQM over seeds of each metric."""
+    rows = []
+    for group in groups:
+        for n_bs in n_bs_values:
+            cis = {metric: _ci(results, metric, group, n_bs) for metric, *_ in METRICS}
+            seeds = max(ci.n for ci in cis.values())
+            if not seeds:
+                continue
+            rows.append(
+                {
+                    "variant": group,
+                    "n_bs": n_bs,
+                    "seeds": seeds,
+                    **{
+                        m: cis[m].point
+                        for m in ("comm_optimality", "ho_rate", "transport_return", "collision_rate")
+                    },
+                    "comm_return": cis["comm_return"].point,
+                    "min_ho_rate": cis["min_ho_rate"].point,
+                }
+            )
+    return rows
+
+
+def goal_check(rows: Sequence[Mapping[str, Any]], variant: str, n_bs_values: Sequence[int]) -> dict[str, Any]:
+    """Whether ``variant`` reaches the study's goal at every BS count (IQMs over seeds), and by how much."""
+    by = {(r["variant"], r["n_bs"]): r for r in rows}
+    mine = [by.get((variant, n)) for n in n_bs_values]
+    rule = [by.get(("a3@vmax", n)) for n in n_bs_values]
+    if any(r is None for r in mine) or any(r is None for r in rule):
+        return {"variant": variant, "complete": False}
+    checks = {
+        "comm_optimality": all(r["comm_optimality"] >= GOAL_OPTIMALITY for r in mine),
+        "transport_return": all(r["transport_return"] >= GOAL_TRANSPORT for r in mine),
+        "collision_rate": all(r["collision_rate"] <= GOAL_COLLISIONS for r in mine),
+        "ho_below_a3_vmax": all(r["ho_rate"] < a["ho_rate"] for r, a in zip(mine, rule, strict=True)),
+    }
+    return {
+        "variant": variant,
+        "complete": True,
+        "reached": all(checks.values()),
+        **checks,
+        "worst_comm_optimality": min(r["comm_optimality"] for r in mine),
+    }
+
+
+def _table(results: Results, groups: Sequence[str], n_bs_values: Sequence[int]) -> list[str]:
+    lines = [
+        "| variant | BSs | seeds | " + " | ".join(name for _, name, _, _ in METRICS) + " |",
+        "|---" * (3 + len(METRICS)) + "|",
+    ]
+    for group in groups:
+        for n_bs in n_bs_values:
+            cis = [_ci(results, metric, group, n_bs) for metric, *_ in METRICS]
+            seeds = max(ci.n for ci in cis)
+            if seeds:
+                cells = [
+                    ci.format(scale, 3, unit) for ci, (_, _, scale, unit) in zip(cis, METRICS, strict=True)
+                ]
+                lines.append(f"| {group} | {n_bs} | {seeds} | " + " | ".join(cells) + " |")
+    return lines
+
+
+def write_study_report(
+    out_dir: Path,
+    results: Results,
+    variants: Sequence[Variant],
+    budget: StudyBudget,
+    meta: Mapping[str, Any],
+    groups: Sequence[str],
+    figures: Sequence[Path],
+) -> tuple[Path, list[dict[str, Any]]]:
+    from skylane.experiments.report import _fmt_s, _md_cell
+
+    rows = summary_rows(results, groups, budget.n_bs_values)
+    goals = [goal_check(rows, v.name, budget.n_bs_values) for v in variants]
+    lines = [
+        "# skylane ablation study: the design choices the paper leaves open, against the oracle",
+        "",
+        f"Command: `{meta.get('command', '')}`  ",
+        f"skylane {meta.get('skylane', '')}, commit `{meta.get('commit', 'unknown')}`  ",
+        f"Machine: {meta.get('machine', '')}, Python {meta.get('python', '')}  ",
+        f"Wall time: {_fmt_s(meta.get('wall_s', 0.0))} for this invocation; the cells' own compute adds up to "
+        f"{_fmt_s(meta.get('cell_compute_s', 0.0))}. Cells: {meta.get('cells_done')} of {meta.get('cells')} done, "
+        f"{meta.get('cells_failed', 0)} failed.",
+        "",
+        f"Budget `{budget.name}`: BDDQN (BDQN where named) at v = {TARGET_SPEED:g} m/s, {budget.episodes} training "
+        f"episodes per cell, {budget.seeds} seeds, {budget.eval_episodes} evaluation episodes per cell (greedy policy, "
+        f"episodes never used in training, the same for every policy with the same seed), at "
+        f"{', '.join(map(str, budget.n_bs_values))} BSs. Rules (SDB, A3, A3@vmax) under the paper's config.",
+        "",
+        "Every variant is measured the same way: comm return with the paper's Eq. 14 (cumulative xi), whatever it "
+        "trains on; comm optimality = comm return / skylane.oracle's optimum on the candidate sets its own UAVs "
+        "observed; HO floor = the fewest handovers that keep every UAV served; transport with Eq. 13. Numbers are "
+        "IQMs over seeds with 95% bootstrap intervals.",
+        "",
+        "## Variants",
+        "",
+        "| variant | what it changes | overrides |",
+        "|---|---|---|",
+        *[f"| {v.name} | {_md_cell(v.doc)} | `{_md_cell(v.describe())}` |" for v in variants],
+        "",
+        "## The goal",
+        "",
+        f"BDDQN at >= {GOAL_OPTIMALITY:.0%} of the oracle's comm return at every BS count, transport >= "
+        f"{GOAL_TRANSPORT:g} of 40, collisions <= {GOAL_COLLISIONS:.0%} of UAVs, and a lower HO rate than A3@vmax "
+        "(the strongest rule at the learned agents' speed). IQMs over seeds:",
+        "",
+        "| variant | worst comm optimality | comm >= 95% | transport >= 39.5 | collisions <= 1% | HO < A3@vmax | "
+        "goal |",
+        "|---|---|---|---|---|---|---|",
+    ]
+    mark = {True: "yes", False: "no"}
+    for g in goals:
+        if not g["complete"]:
+            lines.append(f"| {g['variant']} | (cells missing) | | | | | |")
+            continue
+        lines.append(
+            f"| {g['variant']} | {g['worst_comm_optimality']:.1%} | {mark[g['comm_optimality']]} | "
+            f"{mark[g['transport_return']]} | {mark[g['collision_rate']]} | {mark[g['ho_below_a3_vmax']]} | "
+            f"**{'reached' if g['reached'] else 'not reached'}** |"
+        )
+    lines += [
+        "",
+        "## Measured values (evaluation; IQM over seeds, 95% CI)",
+        "",
+        *_table(results, groups, budget.n_bs_values),
+        "",
+        "## Figures",
+        "",
+    ]
+    lines += [f"![{p.stem}](figures/{p.name})" for p in figures if p.suffix == ".png"]
+    path = atomic_write_text(out_dir / "REPORT.md", "\n".join(lines) + "\n")
+    return path, rows
+
+
+def _panels(groups: Sequence[str]):
+    from skylane.experiments.reproduce import HO, OPTIMALITY, YLABEL, Panel, Series
+
+    series = tuple(Series(g.replace("a3@vmax", "A3@vmax").replace("sdb", "SDB").replace("a3", "A3"), g,
+                          TARGET_SPEED, 0) for g in groups)  # fmt: skip
+    return (
+        Panel(
+            "study_comm_optimality",
+            "comm optimality per variant (evaluation; oracle = 1)",
+            "by_n_bs",
+            OPTIMALITY,
+            YLABEL[OPTIMALITY],
+            series,
+            hline=1.0,
+            hline_label="the oracle: the best association",
+        ),
+        Panel(
+            "study_ho_rate",
+            "HO rate per variant, with its floor (evaluation)",
+            "by_n_bs",
+            HO,
+            YLABEL[HO],
+            series,
+            floor_metric="min_ho_rate",
+        ),
+    )
+
+
+def run_study(
+    out_dir: str | Path,
+    variants: Sequence[Variant],
+    budget: StudyBudget = QUICK,
+    bdqn: Sequence[str] = (),
+    executor: Executor | None = None,
+    run_cell: RunCell = train_and_evaluate,
+    progress: bool = True,
+    command: str = "skylane study ablations",
+    retry_failed: bool = False,
+) -> tuple[SweepReport, Path]:
+    """Run (or resume) the study's cells under ``out_dir``, then write REPORT.md, the figures and summary.json."""
+    from skylane.experiments.figures import write_panels
+    from skylane.experiments.reproduce import _compute_seconds, provenance
+
+    start = time.perf_counter()
+    out_dir = Path(out_dir)
+    cells = study_cells(variants, budget, bdqn)
+    sweep = run_sweep(
+        cells, out_dir, run_cell=run_cell, executor=executor, retry_failed=retry_failed, progress=progress
+    )
+    results = study_results(out_dir)
+    groups = [v.name for v in variants] + [f"bdqn:{name}" for name in bdqn] + list(RULES)
+    figures = write_panels(results, _panels(groups), out_dir / "figures", budget.n_bs_values)
+    meta = {
+        **provenance(command, out_dir),
+        "budget": dataclasses.asdict(budget),
+        "variants": {v.name: {"doc": v.doc, "overrides": v.overrides} for v in variants},
+        "cells": len(cells),
+        "cells_done": len(sweep.ran) + len(sweep.skipped),
+        "cells_failed": len(sweep.failed),
+        "cell_compute_s": _compute_seconds(out_dir, cells),
+        "wall_s": time.perf_counter() - start,
+    }
+    report, rows = write_study_report(out_dir, results, variants, budget, meta, groups, figures)
+    goals = [goal_check(rows, v.name, budget.n_bs_values) for v in variants]
+    write_json(out_dir / "summary.json", rows)
+    write_json(out_dir / "study.json", {**meta, "goal": goals})
+    return sweep, report

@@ -1,0 +1,136 @@
+"""`skylane study ablations`: variants, the study's cells, its report, summary and goal check (fake runner), and
+the commands."""
+
+from __future__ import annotations
+
+import json
+
+import pytest
+import typer
+from typer.testing import CliRunner
+
+from experiments_fakes import fake_run
+from skylane.experiments.commands import reproduce_command, study_ablations_command
+from skylane.experiments.executors import InlineExecutor
+from skylane.experiments.reproduce import Budget, reproduce_cells
+from skylane.experiments.study import (
+    RULES,
+    StudyBudget,
+    Variant,
+    goal_check,
+    load_variants,
+    run_study,
+    study_cells,
+)
+
+
+def test_every_shipped_variant_is_a_valid_config():
+    variants = load_variants()
+    assert {"paper", "serving_first", "stable", "per_event", "hysteresis", "cap", "gamma95", "split"} <= set(
+        variants
+    )
+    assert variants["paper"].config() == variants["paper"].config(None) and not variants["paper"].overrides
+    assert variants["stable"].config().association.candidate_order == "stable"
+    assert variants["split"].config().agent.value_streams == "per_branch"
+
+
+def test_a_users_variants_extend_and_replace_skylanes(tmp_path):
+    path = tmp_path / "mine.toml"
+    path.write_text('[stable]\ndoc = "mine"\nconfig.agent.gamma = 0.9\n\n[fast]\nconfig.agent.lr = 1e-3\n')
+    variants = load_variants(path)
+    assert variants["stable"].doc == "mine" and variants["stable"].config().agent.gamma == 0.9
+    assert variants["stable"].config().association.candidate_order == "wr"  # replaced, not merged
+    assert variants["fast"].describe() == "agent.lr = 0.001"
+    path.write_text("[bad]\nconfig.agent.gamma = 2.0\n")
+    with pytest.raises(ValueError, match=r"variant 'bad'.*agent.gamma"):
+        load_variants(path)
+    path.write_text("[bad]\ngamma = 0.9\n")
+    with pytest.raises(ValueError, match="'doc' and 'config' only"):
+        load_variants(path)
+
+
+def test_the_study_cells():
+    variants = [load_variants()[name] for name in ("paper", "stable")]
+    budget = StudyBudget("t", episodes=4, seeds=2, eval_episodes=3, n_bs_values=(5, 15))
+    cells = study_cells(variants, budget, bdqn=("stable",))
+    # per seed and BS count: bddqn x 2 variants, bdqn x 1, 3 rules
+    assert len(cells) == 2 * 2 * (2 + 1 + 3) and len({c.key for c in cells}) == len(cells)
+    stable = [c for c in cells if c.variant == "stable"]
+    assert {c.algo for c in stable} == {"bddqn", "bdqn"}
+    assert all(c.config().association.candidate_order == "stable" for c in stable)
+    assert stable[0].label.startswith("stable-") and stable[0].columns()["variant"] == "stable"
+    rules = [c for c in cells if not c.learned]
+    assert {c.algo for c in rules} == set(RULES) and all(c.variant == "" for c in rules)
+    with pytest.raises(ValueError, match="--bdqn"):
+        study_cells(variants, budget, bdqn=("cap",))
+
+
+def test_a_study_end_to_end_with_a_fake_runner(tmp_path):
+    variants = [load_variants()[name] for name in ("paper", "per_event")]
+    budget = StudyBudget("t", episodes=5, seeds=3, eval_episodes=3, n_bs_values=(5, 25))
+    sweep, report = run_study(
+        tmp_path, variants, budget, executor=InlineExecutor(), run_cell=fake_run, progress=False, command="t"
+    )
+    assert sweep.ok and report.is_file()
+    text = report.read_text()
+    assert "## The goal" in text and "| per_event | 25 | 3 |" in text and "| a3@vmax | 5 | 3 |" in text
+    rows = json.loads((tmp_path / "summary.json").read_text())
+    assert {r["variant"] for r in rows} == {"paper", "per_event", "sdb", "a3", "a3@vmax"}
+    assert all(
+        {"variant", "n_bs", "seeds", "comm_optimality", "ho_rate", "transport_return", "collision_rate"}
+        <= set(r)
+        for r in rows
+    )
+    assert all(r["seeds"] == 3 for r in rows)
+    study = json.loads((tmp_path / "study.json").read_text())
+    assert [g["variant"] for g in study["goal"]] == ["paper", "per_event"]
+    for name in ("study_comm_optimality", "study_ho_rate"):
+        assert (tmp_path / "figures" / f"{name}.png").stat().st_size > 1000
+
+
+def _row(variant, n_bs, **values):
+    base = {"comm_optimality": 0.97, "transport_return": 39.8, "collision_rate": 0.0, "ho_rate": 0.05}
+    return {"variant": variant, "n_bs": n_bs, **base, **values}
+
+
+def test_the_goal_check():
+    rules = [_row("a3@vmax", n, ho_rate=0.15) for n in (5, 25)]
+    good = [_row("v", 5), _row("v", 25)]
+    assert goal_check(good + rules, "v", (5, 25))["reached"] is True
+    weak = [_row("v", 5), _row("v", 25, comm_optimality=0.9)]
+    check = goal_check(weak + rules, "v", (5, 25))
+    assert check["reached"] is False and check["comm_optimality"] is False
+    assert check["worst_comm_optimality"] == 0.9
+    assert goal_check([_row("v", 5), *rules], "v", (5, 25)) == {"variant": "v", "complete": False}
+    chatty = [_row("v", 5, ho_rate=0.2), _row("v", 25)]
+    assert goal_check(chatty + rules, "v", (5, 25))["ho_below_a3_vmax"] is False
+
+
+def test_reproduce_under_a_variant_changes_only_its_fields():
+    budget = Budget("t", episodes=5, seeds=1, eval_episodes=3, smooth_window=2, n_bs_values=(5, 15))
+    base = Variant("v", overrides={"reward": {"handover_cost": "per_event"}}).config()
+    cells = reproduce_cells(budget, base)
+    assert all(c.config().reward.handover_cost == "per_event" for c in cells)
+    assert [c.label for c in cells] == [c.label for c in reproduce_cells(budget)]
+    assert {c.key for c in cells}.isdisjoint({c.key for c in reproduce_cells(budget)})
+
+
+def _cli():
+    app = typer.Typer()
+    app.command("ablations")(study_ablations_command)
+    app.command("reproduce")(reproduce_command)
+    return app
+
+
+def test_the_commands(tmp_path):
+    runner = CliRunner()
+    result = runner.invoke(_cli(), ["ablations", "--out", str(tmp_path), "--list"])
+    assert result.exit_code == 0 and "serving_first" in result.output and "candidate_order" in result.output
+    result = runner.invoke(_cli(), ["ablations", "--out", str(tmp_path), "--variant", "nope"])
+    assert result.exit_code == 2 and "unknown" in result.output
+    result = runner.invoke(_cli(), ["ablations", "--out", str(tmp_path), "--quick", "--full"])
+    assert result.exit_code == 2
+    result = runner.invoke(
+        _cli(), ["reproduce", "--out", str(tmp_path), "--variant", "nope", "--report-only"]
+    )
+    assert result.exit_code == 2 and "--variant 'nope' is unknown" in result.output
