@@ -82,3 +82,10 @@ def slow_run(cell: Cell, work_dir: Path) -> CellRun:
     (work_dir / "pid").write_text(str(os.getpid()))
     time.sleep(1.0)
     return fake_run(cell, work_dir)
+
+
+def sleepy_run(cell: Cell, work_dir: Path) -> CellRun:
+    """Writes its worker's pid to ``work_dir/pid`` and sleeps for a minute (a cell in flight)."""
+    (work_dir / "pid").write_text(str(os.getpid()))
+    time.sleep(60)
+    return fake_run(cell, work_dir)

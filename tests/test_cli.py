@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import math
 import subprocess
 import sys
 
@@ -62,6 +63,7 @@ def test_bench_quick_reports_every_figure():
         "single_agent_steps_per_s",
         "memory_mb_per_env",
         "learner_updates_per_s",
-        "oracle_eval_fraction",
     ):
         assert figures[key] > 0
+    # a difference of two timings: a --quick run only shows it is measured (its sign is noise at 8 episodes)
+    assert math.isfinite(figures["oracle_eval_fraction"]) and figures["eval_64_episodes_s"] > 0

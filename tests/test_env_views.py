@@ -35,8 +35,9 @@ def test_overrides_use_double_underscore_for_the_dotted_path():
     assert cfg.association == SkylaneConfig().association  # untouched sections keep SPEC.md's defaults
     with pytest.raises(ConfigError, match=r"bs\.n_bs"):
         resolve_config(None, bs__n_bs=0)
+    assert resolve_config({"bs": {"n_bs": 3}}, seed=4).bs.n_bs == 3  # a dict, as highway-env users write one
     with pytest.raises(TypeError, match="SkylaneConfig"):
-        resolve_config({"bs": {"n_bs": 3}})
+        resolve_config(42)
 
 
 def test_parallel_env_factory_applies_overrides_and_reads_toml(tmp_path):
@@ -136,7 +137,7 @@ def test_parallel_agents_removed_when_terminated_and_all_truncated_at_the_limit(
                 break
         # nobody survives the time limit: the last step truncated every survivor; the episode's metrics came
         assert not env.agents
-        assert all("episode" in info for info in infos.values())
+        assert all("metrics" in info and "episode" not in info for info in infos.values())
     assert seen_termination, "no collision in 6 packed episodes: the termination path was not exercised"
 
 
@@ -284,7 +285,7 @@ def test_gym_reward_is_the_mean_over_flying_uavs_and_termination_semantics():
             # a done UAV observes zeros
             for k in np.flatnonzero(info["terminated"]):
                 assert not obs.reshape(5, -1)[k].any()
-        assert "episode" in info
+        assert "metrics" in info and "episode" not in info
     assert saw_partial, "no step with a UAV already down: the mean-over-flying path was not exercised"
 
 
@@ -348,16 +349,91 @@ def test_make_vec_steps_with_same_step_autoreset():
     env.close()
 
 
-def test_vector_reset_rejects_a_seed_list():
+def test_vector_reset_takes_one_seed_per_copy():
     env = AerialHighwayVectorEnv(2, config=SHORT)
-    with pytest.raises(ValueError, match="one int"):
-        env.reset(seed=[1, 2])
+    both, _ = env.reset(seed=[1, 2])
+    again, _ = env.reset(seed=[1, 2])
+    swapped, _ = env.reset(seed=[2, 1])
+    np.testing.assert_array_equal(both, again)
+    np.testing.assert_array_equal(swapped[0], both[1])  # copy i's episode is its seed's alone
+    with pytest.raises(ValueError, match="one int, or 2 non-negative ints"):
+        env.reset(seed=[1, 2, 3])
 
 
-def test_sb3_ppo_learns_a_few_steps():
+def test_gymnasium_episode_statistics_wrappers_see_the_episode():
+    from gymnasium.wrappers import RecordEpisodeStatistics
+    from gymnasium.wrappers.vector import RecordEpisodeStatistics as VectorStatistics
+
+    env = RecordEpisodeStatistics(gymnasium.make(skylane.ENV_ID, config=SHORT))
+    env.reset(seed=0)
+    for _ in range(SHORT.episode.duration):
+        _, _, terminated, truncated, info = env.step(env.action_space.sample())
+        if terminated or truncated:
+            break
+    assert info["episode"]["l"] == info["metrics"]["length"]  # the wrapper's and skylane's, side by side
+    for mode in ("sync", "vector_entry_point"):
+        venv = VectorStatistics(
+            gymnasium.make_vec(skylane.ENV_ID, num_envs=2, vectorization_mode=mode, config=SHORT)
+        )
+        venv.reset(seed=0)
+        for _ in range(SHORT.episode.duration):
+            *_, info = venv.step(venv.action_space.sample())
+        assert "episode" in info, mode
+        venv.close()
+
+
+def test_highway_env_style_configs():
+    env = gymnasium.make(skylane.ENV_ID, config={"bs": {"n_bs": 7}, "episode.duration": 6})
+    assert env.unwrapped.core.n_bs == 7 and env.unwrapped.config.episode.duration == 6
+    defaults = env.unwrapped.default_config()
+    assert defaults["bs"]["n_bs"] == 15 and defaults["association"]["n_rf"] == 5
+    env.unwrapped.configure({"association": {"n_rf": 3}})
+    assert env.unwrapped.core.n_bs == 7 and env.action_space.nvec.tolist() == [5, 3] * 5
+    obs, _ = env.reset(seed=0)
+    assert env.observation_space.contains(obs)
+    with pytest.raises(ConfigError, match=r"bs\.nbs"):
+        gymnasium.make(skylane.ENV_ID, config={"bs": {"nbs": 7}})
+    vec = gymnasium.make_vec(
+        skylane.ENV_ID, num_envs=3, vectorization_mode="vector_entry_point", config={"bs.n_bs": 4}
+    )
+    assert vec.unwrapped.core.n_bs == 4 and vec.num_envs == 3
+    vec.unwrapped.configure({"bs.n_bs": 5})
+    assert vec.unwrapped.core.n_bs == 5 and vec.num_envs == 3
+    par = skylane.parallel_env(config={"uavs": {"n_uavs": 3}})
+    assert par.possible_agents == ["uav_0", "uav_1", "uav_2"]
+    par.configure({"uavs.n_uavs": 2})
+    par.reset(seed=0)
+    assert par.agents == ["uav_0", "uav_1"]
+
+
+def test_sb3_ppo_and_maskable_ppo_train_a_few_thousand_steps():
     sb3 = pytest.importorskip("stable_baselines3")
-    env = gymnasium.make(skylane.ENV_ID, config=SHORT)
-    model = sb3.PPO("MlpPolicy", env, n_steps=64, batch_size=32, n_epochs=1, seed=0, device="cpu")
-    model.learn(128)
+    contrib = pytest.importorskip("sb3_contrib")
+    from stable_baselines3.common.monitor import Monitor
+
+    env = Monitor(gymnasium.make(skylane.ENV_ID, config=SHORT))
+    model = sb3.PPO("MlpPolicy", env, n_steps=512, batch_size=64, n_epochs=2, seed=0, device="cpu")
+    model.learn(2048)
     action, _ = model.predict(env.reset(seed=0)[0], deterministic=True)
-    assert action.shape == (10,)
+    assert action.shape == (10,) and len(env.get_episode_rewards()) == 2048 // SHORT.episode.duration
+    # Monitor writes info["episode"]; skylane's own metrics stay beside it
+    env.reset(seed=1)
+    for _ in range(SHORT.episode.duration):
+        *_, info = env.step(env.action_space.sample())
+    assert {"r", "l", "t"} <= set(info["episode"]) and info["metrics"]["length"] == SHORT.episode.duration
+
+    masked = contrib.MaskablePPO(
+        "MlpPolicy", gymnasium.make(skylane.ENV_ID, config=SHORT), n_steps=512, batch_size=64, n_epochs=1, seed=0,
+        device="cpu",
+    )  # fmt: skip
+    masked.learn(1024)
+    single = gymnasium.make(skylane.ENV_ID, config=SHORT).unwrapped
+    obs, _ = single.reset(seed=2)
+    for _ in range(SHORT.episode.duration):
+        mask = single.action_masks()
+        action, _ = masked.predict(obs, action_masks=mask, deterministic=True)
+        tele = mask.reshape(5, -1)[:, 5:]
+        assert all(tele[k, action[2 * k + 1]] for k in range(5) if tele[k].any())  # never a masked BS
+        obs, _, terminated, truncated, _ = single.step(action)
+        if terminated or truncated:
+            break

@@ -22,6 +22,8 @@ from typing import Any
 
 import tomli_w
 
+from skylane.registry import LEARNERS
+
 if sys.version_info >= (3, 11):
     import tomllib
 else:  # pragma: no cover
@@ -44,6 +46,7 @@ __all__ = [
     "load_config",
     "save_config",
     "with_overrides",
+    "with_table",
 ]
 
 
@@ -271,11 +274,11 @@ class UavConfig(_Section):
             raise ConfigError(
                 "target_speeds", list(self.target_speeds), "a non-empty, strictly increasing list"
             )
-        if self.target_speed_mode == "cap" and self.target_speed not in self.target_speeds:
+        if self.target_speed not in self.target_speeds:
+            # the UAVs spawn at v and FASTER / SLOWER move between the set-points: a v off the grid would spawn them
+            # at a speed no action returns to
             raise ConfigError(
-                "target_speed",
-                self.target_speed,
-                f"one of target_speeds {list(self.target_speeds)} when target_speed_mode = 'cap' (v is a set-point)",
+                "target_speed", self.target_speed, f"one of target_speeds {list(self.target_speeds)}"
             )
         if not self.spawn_x_m[0] < self.spawn_x_m[1]:
             raise ConfigError("spawn_x_m", list(self.spawn_x_m), "[lo, hi] with lo < hi")
@@ -412,7 +415,7 @@ class ObservationConfig(_Section):
 class AgentConfig(_Section):
     """Learner hyperparameters (SPEC.md section 7; the paper's Adam lr, gamma and batch, the rest documented)."""
 
-    algo: str = param("bddqn", choices=("bddqn", "bdqn", "ddqn"), doc="the learner")
+    algo: str = param("bddqn", choices=LEARNERS, doc="the learner (skylane.registry.LEARNERS)")
     lr: float = param(5e-4, lo=0.0, lo_open=True, hi=1.0, doc="Adam learning rate")
     gamma: float = param(0.8, lo=0.0, hi=1.0, doc="discount factor")
     batch_size: int = param(32, lo=1, hi=65536, doc="minibatch size")
@@ -447,6 +450,8 @@ class AgentConfig(_Section):
     device: str = param("auto", choices=("auto", "cpu", "cuda"), doc="torch device")
 
     def _check(self) -> None:
+        if not self.hidden:
+            raise ConfigError("hidden", [], "at least one trunk width, e.g. [256, 256]")
         # one V(s) cannot equal both the transport and the tele return, and Q_d(s, a*) = V(s) in every branch:
         # split branch rewards are well-posed only with a value stream per branch
         if self.branch_rewards == "split" and self.value_streams != "per_branch":
@@ -525,12 +530,20 @@ def from_dict(cls: type, data: Mapping[str, Any], prefix: str = "") -> Any:
 
 def load_config(path: str | os.PathLike[str]) -> SkylaneConfig:
     """Load and validate a TOML config file; missing keys take SPEC.md's defaults."""
+    return from_dict(SkylaneConfig, read_toml(path))
+
+
+def read_toml(path: str | os.PathLike[str]) -> dict[str, Any]:
+    """A TOML file as a dict; a file that is not UTF-8 TOML text raises ConfigError naming it."""
     path = Path(path)
     try:
-        data = tomllib.loads(path.read_text())
+        return tomllib.loads(path.read_text(encoding="utf-8"))
+    except UnicodeDecodeError:
+        raise ConfigError(
+            str(path), "<file>", "a UTF-8 TOML text file (this one is binary or another encoding)"
+        ) from None
     except tomllib.TOMLDecodeError as err:
         raise ConfigError(str(path), "<file>", f"valid TOML ({err})") from None
-    return from_dict(SkylaneConfig, data)
 
 
 def save_config(config: SkylaneConfig, path: str | os.PathLike[str]) -> Path:
@@ -552,6 +565,23 @@ def with_overrides(config: SkylaneConfig, overrides: Mapping[str, Any]) -> Skyla
     return from_dict(SkylaneConfig, data)
 
 
+def with_table(config: SkylaneConfig, table: Mapping[str, Any]) -> SkylaneConfig:
+    """A copy of ``config`` with a nested table applied, as highway-env users write configs: ``{"bs": {"n_bs": 10},
+    "uavs.target_speed": 20.0}`` (nested tables and dotted keys may mix). Unknown keys and bad values raise
+    ConfigError, naming the field."""
+
+    def flat(prefix: str, node: Mapping[str, Any]) -> dict[str, Any]:
+        out: dict[str, Any] = {}
+        for key, value in node.items():
+            path = f"{prefix}.{key}" if prefix else str(key)
+            out |= flat(path, value) if isinstance(value, Mapping) else {path: value}
+        return out
+
+    if not isinstance(table, Mapping):
+        raise ConfigError("<root>", table, "a table (a dict of config sections or dotted keys)")
+    return with_overrides(config, flat("", table))
+
+
 def atomic_write(path: str | os.PathLike[str], write: Callable[[str], object]) -> Path:
     """Write ``path`` atomically: ``write(tmp)`` fills a temporary file in the same folder, then ``os.replace``.
 
@@ -566,11 +596,29 @@ def atomic_write(path: str | os.PathLike[str], write: Callable[[str], object]) -
         umask = os.umask(0)
         os.umask(umask)
         os.chmod(tmp, 0o666 & ~umask)
+        # the data on disk before the rename, and the rename on disk after it: a power loss then leaves the old
+        # file or the new one, never an empty one
+        with open(tmp, "rb") as fh:
+            os.fsync(fh.fileno())
         os.replace(tmp, path)
+        _fsync_dir(path.parent)
     except BaseException:
         Path(tmp).unlink(missing_ok=True)
         raise
     return path
+
+
+def _fsync_dir(folder: Path) -> None:
+    try:
+        fd = os.open(folder, os.O_RDONLY)
+    except OSError:  # a platform without directory file descriptors (Windows)
+        return
+    try:
+        os.fsync(fd)
+    except OSError:
+        pass
+    finally:
+        os.close(fd)
 
 
 def atomic_write_text(path: str | os.PathLike[str], text: str) -> Path:

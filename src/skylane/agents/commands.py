@@ -12,31 +12,15 @@ from typing import Annotated, Any
 
 import typer
 
+from skylane.registry import LEARNERS, POLICIES, TRANSPORTS
+
 __all__ = ["evaluate_command", "train_command"]
 
 
-class Algo(str, Enum):
-    bdqn = "bdqn"
-    bddqn = "bddqn"
-    ddqn = "ddqn"
-
-
-class Baseline(
-    str, Enum
-):  # skylane.baselines.POLICIES (a test keeps them equal; importing it here costs numba)
-    sdb = "sdb"
-    max_sir = "max-sir"
-    a3 = "a3"
-    sticky = "sticky"
-    greedy_wr = "greedy-wr"
-    random = "random"
-
-
-class Transport(str, Enum):  # skylane.baselines.TRANSPORTS
-    autopilot = "autopilot"
-    vmax = "vmax"
-    idle = "idle"
-    random = "random"
+# choices from skylane.registry (import-light, so `skylane --help` stays fast)
+Algo = Enum("Algo", [(name, name) for name in LEARNERS], type=str)
+Baseline = Enum("Baseline", [(name, name) for name in POLICIES], type=str)
+Transport = Enum("Transport", [(name, name) for name in TRANSPORTS], type=str)
 
 
 class Device(str, Enum):
@@ -45,9 +29,10 @@ class Device(str, Enum):
     cuda = "cuda"
 
 
-def _fail(message: str) -> None:
+def _fail(message: str, code: int = 2) -> None:
+    """Print ``message`` and exit: 2 for a usage error (a bad option or config), 1 for a runtime one."""
     typer.secho(message, fg=typer.colors.RED, err=True)
-    raise typer.Exit(2)
+    raise typer.Exit(code)
 
 
 def _scenario(config_file: Path | None, overrides: dict[str, Any]) -> Any:
@@ -72,6 +57,9 @@ def train_command(
     resume: Annotated[bool, typer.Option(help="continue the run in --out from its checkpoint")] = False,
     device: Annotated[Device | None, typer.Option(help="torch device (default: auto)")] = None,
     checkpoint_every: Annotated[int, typer.Option(min=1, help="episodes between checkpoints")] = 100,
+    as_json: Annotated[
+        bool, typer.Option("--json", help="print one JSON object at the end (no progress bar)")
+    ] = False,
 ) -> None:
     """Train BDQN, BDDQN or DDQN on the aerial highway (the paper's Algorithm 1)."""
     from skylane.agents.checkpoint import CheckpointError
@@ -87,10 +75,27 @@ def train_command(
             "agent.device": device.value if device else None,
         },
     )
+    if resume and not (out / "checkpoint.pt").is_file():
+        _fail(f"--resume: {out} holds no checkpoint.pt to resume (leave --resume out to start a run there)")
     try:
-        result = train(cfg, episodes, out, resume=resume, progress=True, checkpoint_every=checkpoint_every)
-    except (CheckpointError, FileExistsError, DeviceError, ValueError) as err:
+        result = train(
+            cfg, episodes, out, resume=resume, progress=not as_json, checkpoint_every=checkpoint_every
+        )
+    except FileExistsError as err:  # an OSError, but the user's choice of --out: usage
         _fail(str(err))
+    except (CheckpointError, DeviceError, OSError) as err:  # CheckpointError before ValueError: it is one
+        _fail(str(err), code=1)
+    except ValueError as err:
+        _fail(str(err))
+    if as_json:
+        fields = ("episodes", "global_step", "updates", "wall_s", "steps_per_s")
+        paths = ("metrics_csv", "checkpoint", "config_path", "tensorboard_dir")
+        typer.echo(
+            json.dumps(
+                {**{k: getattr(result, k) for k in fields}, **{k: str(getattr(result, k)) for k in paths}}
+            )
+        )
+        return
     typer.echo(
         f"{result.episodes} episodes, {result.updates} updates in {result.wall_s:.1f} s "
         f"({result.steps_per_s:.0f} env steps/s): {result.metrics_csv}, {result.checkpoint}"

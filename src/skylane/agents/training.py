@@ -249,8 +249,14 @@ class _MetricsCsv:
     def __init__(self, path: Path, keep_rows: int):
         self.path = path
         self.fieldnames: list[str] | None = None
-        if keep_rows > 0 and path.is_file():
-            lines = path.read_text().splitlines(keepends=True)
+        if keep_rows > 0:
+            if not path.is_file():
+                raise CheckpointError(
+                    f"{path} is missing but the checkpoint has seen {keep_rows} episodes: their history would be "
+                    "lost; restore the file, or start the run afresh in another folder"
+                )
+            with path.open(newline="") as fh:  # newline="": the lines as written, "\n" (no translation)
+                lines = fh.read().splitlines(keepends=True)
             if len(lines) < keep_rows + 1:
                 raise CheckpointError(
                     f"{path} has {len(lines) - 1} rows but the checkpoint has seen {keep_rows}"
@@ -260,12 +266,15 @@ class _MetricsCsv:
             self.file = path.open("a", newline="")
         else:
             self.file = path.open("w", newline="")
-        self.writer = None if self.fieldnames is None else csv.DictWriter(self.file, self.fieldnames)
+        self.writer = None if self.fieldnames is None else self._writer(self.fieldnames)
+
+    def _writer(self, fieldnames: list[str]) -> csv.DictWriter:
+        return csv.DictWriter(self.file, fieldnames, lineterminator="\n")  # as every other skylane CSV
 
     def write(self, row: dict[str, Any]) -> None:
         if self.writer is None:
             self.fieldnames = list(row)
-            self.writer = csv.DictWriter(self.file, self.fieldnames)
+            self.writer = self._writer(self.fieldnames)
             self.writer.writeheader()
         self.writer.writerow(row)
 
@@ -329,6 +338,10 @@ def train(
             f"{out_dir} already holds a training run: resume it (--resume) or choose another --out"
         )
     out_dir.mkdir(parents=True, exist_ok=True)
+    for name in (CHECKPOINT_FILE, METRICS_FILE, CONFIG_FILE):
+        # a write killed part-way (SIGKILL, power loss) leaves its temporary file (skylane.config.atomic_write)
+        for stale in out_dir.glob(f".{name}.*.tmp"):
+            stale.unlink(missing_ok=True)
     start = time.perf_counter()
     device = resolve_device(config.agent.device)
 
@@ -357,6 +370,42 @@ def train(
     )
 
 
+class _ProgressBar:
+    """The training run's progress bar (rich, like the sweeps'), with the recent returns beside it."""
+
+    def __init__(self, name: str, total: int, done: int, enabled: bool):
+        self.progress = None
+        if not enabled:
+            return
+        from rich.progress import (
+            BarColumn,
+            MofNCompleteColumn,
+            Progress,
+            TextColumn,
+            TimeElapsedColumn,
+            TimeRemainingColumn,
+        )
+
+        self.progress = Progress(
+            TextColumn("[bold]{task.description}"),
+            BarColumn(),
+            MofNCompleteColumn(),
+            TimeElapsedColumn(),
+            TimeRemainingColumn(),
+            TextColumn("{task.fields[stats]}"),
+        )
+        self.progress.start()
+        self.task = self.progress.add_task(name, total=total, completed=done, stats="")
+
+    def update(self, episodes: int, stats: str) -> None:
+        if self.progress is not None:
+            self.progress.update(self.task, advance=episodes, stats=stats)
+
+    def close(self) -> None:
+        if self.progress is not None:
+            self.progress.stop()
+
+
 def _loop(
     run: TrainingRun,
     target: int,
@@ -368,8 +417,6 @@ def _loop(
 ) -> None:
     """Step ``run`` until ``target`` episodes, logging every episode and checkpointing every
     ``checkpoint_every``."""
-    from tqdm.auto import tqdm
-
     writer = None
     if tensorboard:
         from torch.utils.tensorboard import SummaryWriter
@@ -381,9 +428,7 @@ def _loop(
     pending: list[torch.Tensor] = []
     saved_at = run.episodes
     start, first_step = time.perf_counter(), run.global_step
-    bar = tqdm(
-        total=episodes, initial=run.episodes, unit="ep", desc=run.config.agent.algo, disable=not progress
-    )
+    bar = _ProgressBar(run.config.agent.algo, episodes, run.episodes, enabled=progress)
 
     def log_losses() -> None:
         if writer is not None and pending:
@@ -416,14 +461,11 @@ def _loop(
                     writer.add_scalar("charts/ho_rate", row["ho_rate"], step)
                     writer.add_scalar("charts/epsilon", row["epsilon"], step)
                     writer.add_scalar("charts/SPS", sps, step)
-            bar.update(len(rows))
-            bar.set_postfix(
-                tran=f"{np.mean([r['transport_return'] for r in recent]):.2f}",
-                comm=f"{np.mean([r['comm_return'] for r in recent]):.2f}",
-                ho=f"{np.mean([r['ho_rate'] for r in recent]):.3f}",
-                sps=f"{sps:.0f}",
-                eps=f"{rows[-1]['epsilon']:.2f}",
-                refresh=False,
+            bar.update(
+                len(rows),
+                f"tran {np.mean([r['transport_return'] for r in recent]):.2f}  "
+                f"comm {np.mean([r['comm_return'] for r in recent]):.2f}  "
+                f"ho {np.mean([r['ho_rate'] for r in recent]):.3f}  eps {rows[-1]['epsilon']:.2f}  {sps:.0f} sps",
             )
             if run.episodes // checkpoint_every > saved_at // checkpoint_every:
                 checkpoint()

@@ -28,11 +28,11 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from skylane.association.candidates import NO_BS
+from skylane.registry import POLICIES, TRANSPORTS
 
 __all__ = ["POLICIES", "TRANSPORTS", "A3Policy", "RulePolicy", "make_policy", "split_name"]
 
 IDLE = 1  # highway-env's DiscreteMetaAction IDLE
-TRANSPORTS = ("autopilot", "vmax", "idle", "random")
 
 
 def _candidate_values(core, table: np.ndarray) -> np.ndarray:
@@ -166,7 +166,8 @@ _ASSOCIATION = {
     "a3": None,
 }
 
-POLICIES = ("sdb", "max-sir", "a3", "sticky", "greedy-wr", "random")
+if set(_ASSOCIATION) != set(POLICIES):  # pragma: no cover - a registry entry without its rule, or the reverse
+    raise ImportError(f"skylane.registry.POLICIES {POLICIES} and the rules here {tuple(_ASSOCIATION)} differ")
 
 
 def split_name(name: str) -> tuple[str, str | None]:

@@ -18,6 +18,7 @@ Every stochastic element of env copy e draws from its own generator, seeded from
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import Any, NamedTuple
 
@@ -191,10 +192,23 @@ class AerialHighwayCore:
         return None
 
     # ----------------------------------------------------------------------------------------------------- reset
-    def reset(self, seed: int | None = None) -> tuple[np.ndarray, np.ndarray]:
-        """Start an episode in every env copy; ``seed`` (default: config.seed) fixes all of them."""
+    def reset(self, seed: int | Sequence[int] | None = None) -> tuple[np.ndarray, np.ndarray]:
+        """Start an episode in every env copy; ``seed`` (default: config.seed) fixes all of them: one int (copy e
+        draws from ``SeedSequence(seed).spawn(n_envs)[e]``) or one int per copy (copy e from
+        ``SeedSequence(seed[e])``, Gymnasium's vector convention)."""
         seed = self.config.seed if seed is None else seed
-        self.rngs = [np.random.default_rng(s) for s in np.random.SeedSequence(seed).spawn(self.n_envs)]
+        if isinstance(seed, (int, np.integer)):
+            streams = np.random.SeedSequence(int(seed)).spawn(self.n_envs)
+        else:
+            seeds = list(seed)
+            if len(seeds) != self.n_envs or not all(
+                isinstance(s, (int, np.integer)) and s >= 0 for s in seeds
+            ):
+                raise ValueError(
+                    f"seed {seed!r} is invalid: one int, or {self.n_envs} non-negative ints (one per env copy)"
+                )
+            streams = [np.random.SeedSequence(int(s)) for s in seeds]
+        self.rngs = [np.random.default_rng(s) for s in streams]
         return self._start_episodes(np.arange(self.n_envs))
 
     def new_episodes(self) -> tuple[np.ndarray, np.ndarray]:

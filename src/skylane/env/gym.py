@@ -12,7 +12,8 @@ Both see the whole swarm as one agent, the form Stable-Baselines3 and most singl
   least one UAV is still flying; truncation is not termination;
 - info: per-UAV arrays ``r_tran``, ``r_tele``, ``serving_bs``, ``handover``, ``terminated``, ``truncated``,
   ``alive`` (flying during the step), ``action_mask`` (int8 [U, 5 + n_rf] of the returned observation) and, at
-  the episode's end, ``episode`` (SPEC.md section 8 metrics).
+  the episode's end, ``metrics`` (SPEC.md section 8 metrics; ``episode`` is left to Gymnasium's
+  RecordEpisodeStatistics and SB3's Monitor, which write it).
 
 Registered on ``import skylane`` as ``skylane/AerialHighway-v0``; ``gymnasium.make_vec(..., num_envs=N,
 vectorization_mode="vector_entry_point")`` gives :class:`AerialHighwayVectorEnv`, one core with N env copies.
@@ -20,7 +21,6 @@ vectorization_mode="vector_entry_point")`` gives :class:`AerialHighwayVectorEnv`
 
 from __future__ import annotations
 
-import os
 from typing import Any, ClassVar
 
 import gymnasium
@@ -30,7 +30,7 @@ from gymnasium.vector.utils import batch_space
 
 from skylane.config import SkylaneConfig
 from skylane.env.core import METRIC_KEYS, AerialHighwayCore, StepResult
-from skylane.env.parallel import RenderedView
+from skylane.env.parallel import ConfigLike, RenderedView
 
 __all__ = ["ENV_ID", "AerialHighwayEnv", "AerialHighwayVectorEnv"]
 
@@ -88,12 +88,7 @@ class AerialHighwayEnv(RenderedView, gymnasium.Env):
 
     metadata: ClassVar[dict[str, Any]] = {"render_modes": ["rgb_array"], "render_fps": RENDER_FPS}
 
-    def __init__(
-        self,
-        config: SkylaneConfig | str | os.PathLike[str] | None = None,
-        render_mode: str | None = None,
-        **overrides: Any,
-    ):
+    def __init__(self, config: ConfigLike = None, render_mode: str | None = None, **overrides: Any):
         self._open(config, render_mode, overrides)
         self.observation_space, self.action_space = _spaces(self.core)
         self._done = True
@@ -123,7 +118,7 @@ class AerialHighwayEnv(RenderedView, gymnasium.Env):
         info: dict[str, Any] = {k: v[0].copy() for k, v in _uav_info(res).items()}
         info["action_mask"] = res.next_mask[0].astype(np.int8)
         if res.episodes:
-            info["episode"] = dict(res.episodes[0])
+            info["metrics"] = dict(res.episodes[0])
         return res.next_obs[0].reshape(-1), float(_mean_reward(res)[0]), terminated, truncated, info
 
     def action_masks(self) -> np.ndarray:
@@ -148,7 +143,8 @@ class AerialHighwayVectorEnv(RenderedView, VectorEnv):
     ``action_mask`` and the episode's SPEC.md section 8 metrics (arrays [N], masked by ``_final_info``). The
     per-step info arrays are those of :class:`AerialHighwayEnv` with a leading dimension N; ``action_mask``
     belongs to the returned observation. ``reset(seed)`` seeds copy i from ``SeedSequence(seed).spawn(N)[i]``
-    (one int, not a list); without a seed the copies continue their generators.
+    (one int) or from ``SeedSequence(seed[i])`` (a list of N ints); without a seed the copies continue their
+    generators.
     """
 
     metadata: ClassVar[dict[str, Any]] = {
@@ -158,11 +154,7 @@ class AerialHighwayVectorEnv(RenderedView, VectorEnv):
     }
 
     def __init__(
-        self,
-        num_envs: int = 1,
-        config: SkylaneConfig | str | os.PathLike[str] | None = None,
-        render_mode: str | None = None,
-        **overrides: Any,
+        self, num_envs: int = 1, config: ConfigLike = None, render_mode: str | None = None, **overrides: Any
     ):
         self._open(config, render_mode, overrides, n_envs=num_envs, autoreset=True)
         self.num_envs = num_envs
@@ -175,9 +167,7 @@ class AerialHighwayVectorEnv(RenderedView, VectorEnv):
     def reset(
         self, *, seed: int | None = None, options: dict | None = None
     ) -> tuple[np.ndarray, dict[str, Any]]:
-        if seed is not None and not isinstance(seed, (int, np.integer)):
-            raise ValueError(f"seed {seed!r} is invalid: one int seeds all {self.num_envs} env copies")
-        super().reset(seed=seed)
+        super().reset(seed=seed if seed is None or isinstance(seed, (int, np.integer)) else None)
         obs, mask = self.core.reset(seed) if seed is not None else self.core.new_episodes()
         self._started = True
         self._handover[:] = False
@@ -210,6 +200,9 @@ class AerialHighwayVectorEnv(RenderedView, VectorEnv):
             info.update(final_info=_with_masks(final_info, done), _final_info=done.copy())
         obs = res.obs.reshape(self.num_envs, -1)
         return obs, _mean_reward(res), terminated, truncated, info
+
+    def _rebuild(self, config: SkylaneConfig) -> None:
+        self.__init__(self.num_envs, config, render_mode=self.render_mode)  # type: ignore[misc]
 
     def render(self) -> tuple[np.ndarray, ...] | None:
         """One Fig. 1 top view per env copy (render_mode "rgb_array"); prefer a few copies when rendering."""

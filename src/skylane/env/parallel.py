@@ -21,17 +21,19 @@ import gymnasium
 import numpy as np
 from pettingzoo import ParallelEnv
 
-from skylane.config import SkylaneConfig, load_config, with_overrides
+from skylane.config import SkylaneConfig, load_config, with_overrides, with_table
 from skylane.env.core import N_TRANSPORT_ACTIONS, AerialHighwayCore
 
 __all__ = ["AerialHighwayParallelEnv", "RenderedView", "resolve_config"]
 
 
-def resolve_config(
-    config: SkylaneConfig | str | os.PathLike[str] | None = None, **overrides: Any
-) -> SkylaneConfig:
-    """The scenario of a view: ``config`` (a SkylaneConfig, a TOML path, or None for SPEC.md's defaults) with
-    overrides.
+ConfigLike = SkylaneConfig | Mapping[str, Any] | str | os.PathLike[str] | None
+
+
+def resolve_config(config: ConfigLike = None, **overrides: Any) -> SkylaneConfig:
+    """The scenario of a view: ``config`` (a SkylaneConfig; a dict as highway-env users write it, nested tables
+    and / or dotted keys, applied to the defaults: ``{"bs": {"n_bs": 10}}`` or ``{"bs.n_bs": 10}``; a TOML path;
+    or None for the defaults) with overrides.
 
     Overrides use ``section__field`` names, the keyword-argument spelling of skylane.config.with_overrides'
     dotted paths: ``bs__n_bs=10`` is ``{"bs.n_bs": 10}``, ``uavs__target_speed=20.0`` is
@@ -42,8 +44,12 @@ def resolve_config(
         config = SkylaneConfig()
     elif isinstance(config, (str, os.PathLike)):
         config = load_config(config)
+    elif isinstance(config, Mapping):
+        config = with_table(SkylaneConfig(), config)
     elif not isinstance(config, SkylaneConfig):
-        raise TypeError(f"config is a {type(config).__name__}: expected a SkylaneConfig, a TOML path or None")
+        raise TypeError(
+            f"config is a {type(config).__name__}: expected a SkylaneConfig, a dict, a TOML path or None"
+        )
     if not overrides:
         return config
     return with_overrides(config, {name.replace("__", "."): value for name, value in overrides.items()})
@@ -59,7 +65,7 @@ class RenderedView:
 
     def _open(
         self,
-        config: SkylaneConfig | str | os.PathLike[str] | None,
+        config: ConfigLike,
         render_mode: str | None,
         overrides: Mapping[str, Any],
         n_envs: int = 1,
@@ -72,6 +78,22 @@ class RenderedView:
         self.core = AerialHighwayCore(self.config, n_envs=n_envs, autoreset=autoreset)
         self.render_mode = render_mode
         self._renderer = None
+
+    @staticmethod
+    def default_config() -> dict[str, Any]:
+        """The default scenario as a nested dict (highway-env's ``default_config``): edit it and pass it back as
+        ``config`` or to :meth:`configure`."""
+        return SkylaneConfig().to_dict()
+
+    def configure(self, config: Mapping[str, Any]) -> None:
+        """Apply a (nested or dotted) table to this view's scenario, as highway-env's ``configure``: the view is
+        rebuilt under the new config (its spaces too, if they change); call ``reset()`` before the next step."""
+        new = with_table(self.config, config)
+        self._close_renderer()
+        self._rebuild(new)
+
+    def _rebuild(self, config: SkylaneConfig) -> None:
+        self.__init__(config, render_mode=self.render_mode)  # type: ignore[misc]
 
     def _frames(self, handovers: Sequence[np.ndarray | None]) -> list[np.ndarray] | None:
         """One RGB frame per env copy (render_mode "rgb_array"), or None with a warning without a render_mode."""
@@ -108,7 +130,8 @@ class AerialHighwayParallelEnv(RenderedView, ParallelEnv):
       ``r_tele``, ``serving_bs`` (-1: disconnected), ``handover`` (eta_k), ``action_mask`` (a tuple of int8
       masks, [5] for the meta-action and [n_rf] for the candidate index, the form Gymnasium's
       ``MultiDiscrete.sample(mask=...)`` takes; tele indices past the candidate list are 0) and, on the episode's last step,
-      ``episode`` (SPEC.md section 8 metrics). ``reset()`` infos carry ``serving_bs`` and ``action_mask``
+      ``metrics`` (SPEC.md section 8 metrics; not ``episode``, which Gymnasium's RecordEpisodeStatistics and SB3's
+      Monitor write). ``reset()`` infos carry ``serving_bs`` and ``action_mask``
       only.
     """
 
@@ -120,7 +143,7 @@ class AerialHighwayParallelEnv(RenderedView, ParallelEnv):
 
     def __init__(
         self,
-        config: SkylaneConfig | str | os.PathLike[str] | None = None,
+        config: ConfigLike = None,
         render_mode: str | None = None,
         **overrides: Any,
     ):
@@ -208,7 +231,7 @@ class AerialHighwayParallelEnv(RenderedView, ParallelEnv):
                 "action_mask": _branch_masks(masks[k]),
             }
             if res.episodes:
-                infos[agent]["episode"] = dict(res.episodes[0])
+                infos[agent]["metrics"] = dict(res.episodes[0])
         self._handover = res.handover[0].copy()
         self._set_agents([agent for agent in live if not (terms[agent] or truncs[agent])])
         return obs, rewards, terms, truncs, infos

@@ -13,6 +13,7 @@ from __future__ import annotations
 import shutil
 import subprocess
 from collections.abc import Sequence
+from enum import Enum
 from pathlib import Path
 from typing import Annotated, Any
 
@@ -20,6 +21,7 @@ import numpy as np
 import typer
 
 from skylane.config import SkylaneConfig
+from skylane.registry import POLICIES, TRANSPORTS
 
 # matplotlib (about 1 s to import) is imported where a renderer is built, not here: the CLI registers
 # render_command from this module, and `skylane --help` should not pay for it.
@@ -454,8 +456,16 @@ def _fail(message: str) -> None:
     raise typer.Exit(2)
 
 
+_Policy = Enum("Policy", [(name, name) for name in POLICIES], type=str)  # skylane.registry's
+_Transport = Enum("Transport", [(name, name) for name in TRANSPORTS], type=str)
+
+
 def render_command(
-    policy: Annotated[str, typer.Option(help="baseline: random, sdb, max-sir, a3, greedy-wr")] = "random",
+    policy: Annotated[_Policy, typer.Option(help="a rule-based policy")] = "random",
+    transport: Annotated[
+        _Transport | None,
+        typer.Option(help="its transport rule (default: the policy's own; vmax: the autopilot at v_max)"),
+    ] = None,
     seed: Annotated[int, typer.Option(help="seed of the episode")] = 0,
     out: Annotated[Path, typer.Option(help="output file: .gif, or .mp4 (needs ffmpeg)")] = Path(
         "episode.gif"
@@ -476,7 +486,7 @@ def render_command(
     """Fly one episode and write it as a GIF (or MP4): the paper's Fig. 1 top view, one frame per slot."""
     import imageio.v3 as iio
 
-    from skylane.baselines import POLICIES, make_policy
+    from skylane.baselines import make_policy
     from skylane.config import ConfigError, load_config
 
     try:
@@ -500,10 +510,9 @@ def render_command(
             cfg = getattr(agent, "config", cfg)
         label = f"agent {checkpoint.name}"
     else:
-        if policy not in POLICIES:
-            _fail(f"--policy {policy!r} is unknown: allowed {', '.join(POLICIES)}")
-        agent = make_policy(policy, cfg, seed=seed)
-        label = f"policy {policy}"
+        name = _Policy(policy).value
+        agent = make_policy(name, cfg, seed=seed, transport=transport.value if transport else None)
+        label = f"policy {name}" + (f"@{transport.value}" if transport else "")
     try:
         frames, metrics = render_episode(cfg, agent, seed=seed, caption=f"skylane · {label} · seed {seed}")
     except ValueError as err:  # e.g. a checkpoint trained with another n_rf than --config's

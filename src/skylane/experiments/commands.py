@@ -4,10 +4,12 @@ functions, so that ``skylane --help`` stays fast."""
 from __future__ import annotations
 
 import dataclasses
+import json
 import shlex
 import sys
 from collections.abc import Iterator
 from contextlib import contextmanager
+from enum import Enum
 from pathlib import Path
 from typing import Annotated
 
@@ -15,7 +17,21 @@ import typer
 
 __all__ = ["reproduce_command", "study_ablations_command", "sweep_command"]
 
-Backend = Annotated[str, typer.Option(help="local (worker processes, one per core) or ray")]
+
+class _Backend(str, Enum):
+    local = "local"
+    ray = "ray"
+
+
+class _TableFormat(str, Enum):
+    csv = "csv"
+    parquet = "parquet"
+
+
+Backend = Annotated[_Backend, typer.Option(help="local (worker processes, one per core) or ray")]
+AsJson = Annotated[
+    bool, typer.Option("--json", help="print one JSON object at the end (the progress bar is off)")
+]
 Address = Annotated[
     str | None, typer.Option(help="Ray cluster address (default: RAY_ADDRESS, else a local Ray)")
 ]
@@ -32,9 +48,14 @@ def _fail(message: str, code: int = 2) -> None:
 
 @contextmanager
 def _resumable(out: Path) -> Iterator[None]:
-    """Ctrl-C, or SIGTERM (which the sweep turns into KeyboardInterrupt): say what is kept and how to go on."""
+    """Ctrl-C, or SIGTERM (which the sweep turns into KeyboardInterrupt): say what is kept and how to go on; a
+    folder another sweep holds is a runtime error (exit code 1), not a traceback."""
+    from skylane.experiments.store import FolderLocked
+
     try:
         yield
+    except FolderLocked as err:
+        _fail(str(err), code=1)
     except KeyboardInterrupt:
         typer.secho(
             f"interrupted: the finished cells are recorded in {out}; run the same command again to resume "
@@ -51,7 +72,9 @@ def _command_line() -> str:
 
 def sweep_command(
     out: Annotated[Path, typer.Option(help="results folder (re-running resumes it)")],
-    grid: Annotated[Path | None, typer.Option(help="a grid TOML file ([grid] and [config] tables)")] = None,
+    grid: Annotated[
+        Path | None, typer.Option(help="a grid TOML file (\\[grid] and \\[config] tables)")
+    ] = None,
     config: Annotated[Path | None, typer.Option(help="base skylane config TOML (default: SPEC.md)")] = None,
     algo: Annotated[
         list[str] | None,
@@ -70,10 +93,11 @@ def sweep_command(
     workers: Workers = None,
     retry_failed: Annotated[bool, typer.Option(help="re-run cells recorded as failed")] = False,
     table_format: Annotated[
-        str, typer.Option("--format", help="tidy tables: csv or parquet (needs pyarrow)")
+        _TableFormat, typer.Option("--format", help="tidy tables: csv or parquet (needs pyarrow)")
     ] = "csv",
     dry_run: Annotated[bool, typer.Option(help="list the cells and their status, run nothing")] = False,
     progress: Annotated[bool, typer.Option(help="show a progress bar over cells")] = True,
+    as_json: AsJson = False,
 ):
     """Run a grid of train-then-evaluate cells (algorithm x target speed x BSs x seed), resumably.
 
@@ -114,16 +138,26 @@ def sweep_command(
                 out,
                 executor=executor,
                 retry_failed=retry_failed,
-                progress=progress,
-                table_format=table_format,
+                progress=progress and not as_json,
+                table_format=_TableFormat(table_format).value,
             )
         finally:
             if executor is not None:
                 executor.close()
-    typer.echo(
-        f"{len(report.ran)} cells run, {len(report.skipped)} already done, {len(report.failed)} failed "
-        f"({report.wall_s:.1f} s); tables: {', '.join(str(p) for p in report.tables.values())}"
-    )
+    if as_json:
+        summary = {
+            "ran": len(report.ran),
+            "skipped": len(report.skipped),
+            "failed": [c.label for c in cells if c.key in set(report.failed)],
+            "wall_s": report.wall_s,
+            "tables": {k: str(v) for k, v in report.tables.items()},
+        }
+        typer.echo(json.dumps(summary))
+    else:
+        typer.echo(
+            f"{len(report.ran)} cells run, {len(report.skipped)} already done, {len(report.failed)} failed "
+            f"({report.wall_s:.1f} s); tables: {', '.join(str(p) for p in report.tables.values())}"
+        )
     if report.failed:
         typer.echo(f"failed cells are recorded in {out}/cells/*/failed.json; re-run them with --retry-failed")
         raise typer.Exit(1)
@@ -165,6 +199,7 @@ def reproduce_command(
     variants: Annotated[
         Path | None, typer.Option(help="a TOML file of variants beside skylane's own (see `skylane study`)")
     ] = None,
+    as_json: AsJson = False,
 ):
     """Re-run the paper's Fig. 3, 4 and 5 experiments, draw every panel and write OUT/REPORT.md, which says
     claim by claim (SPEC.md section 9) whether it holds. Re-running the same command resumes it;
@@ -202,7 +237,7 @@ def reproduce_command(
                 out,
                 budget,
                 executor=executor,
-                progress=progress,
+                progress=progress and not as_json,
                 command=_command_line(),
                 retry_failed=retry_failed,
                 report_only=report_only,
@@ -217,9 +252,23 @@ def reproduce_command(
     from skylane.experiments.report import evaluate_claims
     from skylane.experiments.results import Results
 
-    for claim in evaluate_claims(Results.from_dir(out), budget.n_bs_values):
-        typer.echo(f"claim {claim.number} ({claim.figure}): {claim.verdict:<28} {claim.text}")
-    typer.echo(f"report: {report} ({sweep.wall_s:.0f} s sweep, {len(sweep.failed)} failed cells)")
+    claims = evaluate_claims(Results.from_dir(out), budget.n_bs_values)
+    figures = out / "figures"
+    if as_json:
+        summary = {
+            "report": str(report),
+            "figures": str(figures),
+            "claims": [{"number": c.number, "claim": c.text, "verdict": c.verdict} for c in claims],
+            "sweep_wall_s": sweep.wall_s,
+            "failed": len(sweep.failed),
+        }
+        typer.echo(json.dumps(summary))
+    else:
+        for claim in claims:
+            typer.echo(f"claim {claim.number} ({claim.figure}): {claim.verdict:<28} {claim.text}")
+        typer.echo(
+            f"report: {report}; figures: {figures} ({sweep.wall_s:.0f} s sweep, {len(sweep.failed)} failed cells)"
+        )
     if sweep.failed:
         typer.echo(f"failed cells are recorded in {out}/cells/*/failed.json; re-run them with --retry-failed")
         raise typer.Exit(1)
@@ -316,6 +365,6 @@ def _executor(backend: str, workers: int | None, address: str | None):
     from skylane.experiments.executors import make_executor
 
     try:
-        return make_executor(backend, workers=workers, address=address)
+        return make_executor(getattr(backend, "value", backend), workers=workers, address=address)
     except (RuntimeError, ValueError) as err:
         _fail(str(err))

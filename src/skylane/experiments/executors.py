@@ -20,6 +20,7 @@ import concurrent.futures as cf
 import multiprocessing
 import os
 import sys
+import threading
 import time
 import traceback
 from collections.abc import Iterator, Sequence
@@ -62,6 +63,21 @@ class InlineExecutor:
         pass
 
 
+def _worker_init() -> None:
+    """A worker runs single-threaded and dies with its parent: a SIGKILLed sweep (no chance to stop its pool) must
+    leave no worker computing a cell nobody will record, nor one waiting forever for the next."""
+    single_thread()
+    parent = os.getppid()
+
+    def watch() -> None:
+        while True:
+            time.sleep(0.5)
+            if os.getppid() != parent:  # re-parented: the sweep is gone
+                os._exit(1)
+
+    threading.Thread(target=watch, name="skylane-parent-watch", daemon=True).start()
+
+
 class LocalExecutor:
     """Local worker processes (``spawn``), ``workers`` of them (default: one per core)."""
 
@@ -71,7 +87,7 @@ class LocalExecutor:
 
     def _new_pool(self) -> cf.ProcessPoolExecutor:
         context = multiprocessing.get_context("spawn")
-        return cf.ProcessPoolExecutor(self.workers, mp_context=context, initializer=single_thread)
+        return cf.ProcessPoolExecutor(self.workers, mp_context=context, initializer=_worker_init)
 
     def run(self, jobs: Sequence[Job]) -> Iterator[CellOutcome]:
         if not jobs:
@@ -176,6 +192,10 @@ class RayExecutor:
 
 def make_executor(backend: str = "local", workers: int | None = None, address: str | None = None) -> Executor:
     """``backend`` "local" (processes; ``workers = 0`` runs inline in this process) or "ray"."""
+    if workers is not None and workers < 0:
+        raise ValueError(
+            f"workers = {workers} is invalid: allowed >= 0 (0: in this process; default: one per core)"
+        )
     if backend == "local":
         return InlineExecutor() if workers == 0 else LocalExecutor(workers)
     if backend == "ray":

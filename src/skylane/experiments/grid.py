@@ -17,19 +17,14 @@ import dataclasses
 import hashlib
 import itertools
 import json
-import sys
 from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
 import skylane
-from skylane.config import ConfigError, SkylaneConfig, from_dict
-
-if sys.version_info >= (3, 11):
-    import tomllib
-else:  # pragma: no cover
-    import tomli as tomllib
+from skylane.config import ConfigError, SkylaneConfig, from_dict, read_toml
+from skylane.registry import LEARNERS, POLICIES, TRANSPORTS
 
 __all__ = [
     "ALGOS",
@@ -43,16 +38,7 @@ __all__ = [
     "load_grid",
 ]
 
-LEARNERS = ("bdqn", "bddqn", "ddqn")
-BASELINES = (
-    "sdb",
-    "max-sir",
-    "a3",
-    "sticky",
-    "greedy-wr",
-    "random",
-)  # skylane.baselines.POLICIES, import-free
-TRANSPORTS = ("autopilot", "vmax", "idle", "random")  # skylane.baselines.TRANSPORTS
+BASELINES = POLICIES
 ALGOS = LEARNERS + BASELINES  # a baseline may also name its transport rule: "a3@vmax"
 
 
@@ -190,6 +176,10 @@ class GridSpec:
         object.__setattr__(self, "target_speeds", _as_list("target_speeds", self.target_speeds, float))
         object.__setattr__(self, "n_bs", _as_list("n_bs", self.n_bs, int))
         object.__setattr__(self, "seeds", _as_list("seeds", self.seeds, int))
+        for name, lo in (("episodes", 1), ("eval_episodes", 1)):
+            value = getattr(self, name)
+            if isinstance(value, bool) or not isinstance(value, int) or value < lo:
+                raise ValueError(f"grid '{name}' = {value!r} is invalid: allowed an integer >= {lo}")
         for algo in self.algos:
             _check_algo(algo, "grid algorithm")
 
@@ -234,10 +224,7 @@ def load_grid(path: str | Path) -> GridSpec:
         lr = 1e-3
     """
     path = Path(path)
-    try:
-        data = tomllib.loads(path.read_text())
-    except tomllib.TOMLDecodeError as err:
-        raise ValueError(f"{path}: not valid TOML ({err})") from None
+    data = read_toml(path)
     unknown = set(data) - {"grid", "config"}
     if unknown:
         raise ValueError(f"{path}: unknown table(s) {sorted(unknown)}: allowed [grid] and [config]")
@@ -248,7 +235,7 @@ def load_grid(path: str | Path) -> GridSpec:
     base_dict: dict[str, Any] = {}
     if "config" in grid:
         base_path = (path.parent / grid.pop("config")).resolve()
-        base_dict = tomllib.loads(base_path.read_text())
+        base_dict = read_toml(base_path)
     base_dict = _merge(base_dict, data.get("config", {}))
     if isinstance(grid.get("seeds"), int):
         grid["seeds"] = list(range(grid["seeds"]))

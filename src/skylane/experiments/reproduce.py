@@ -312,6 +312,24 @@ def reproduce(
     (rule cells; learned cells with their ``policy.pt``), checking that its recorded metrics come out again
     (:func:`~skylane.experiments.runner.reevaluate_cell`), so that an old run gains the bounds without retraining.
     """
+    with ResultStore(out_dir).locked():
+        return _reproduce(
+            out_dir,
+            budget,
+            executor,
+            run_cell,
+            progress,
+            command,
+            base,
+            retry_failed,
+            report_only,
+            reevaluate,
+        )
+
+
+def _reproduce(
+    out_dir, budget, executor, run_cell, progress, command, base, retry_failed, report_only, reevaluate
+) -> tuple[SweepReport, Path]:
     from skylane.experiments.figures import write_figures
     from skylane.experiments.report import write_report
     from skylane.experiments.results import Results

@@ -22,17 +22,27 @@ import csv
 import io
 import json
 import math
-from collections.abc import Iterable, Sequence
+import os
+import socket
+from collections.abc import Iterable, Iterator, Sequence
+from contextlib import contextmanager
 from dataclasses import dataclass, field
+from datetime import datetime, timezone
 from pathlib import Path
 from typing import Any
 
 from skylane.config import atomic_write, atomic_write_text
 from skylane.experiments.grid import Cell
 
-__all__ = ["CellOutcome", "ResultStore", "read_rows", "rows_to_csv"]
+__all__ = ["CellOutcome", "FolderLocked", "ResultStore", "read_rows", "rows_to_csv"]
 
 TABLES = {"train": "train_episodes", "eval": "eval_episodes"}
+LOCK_FILE = ".lock"
+_HELD: dict[Path, list] = {}  # folders this process holds the lock of: [open file, depth]
+
+
+class FolderLocked(RuntimeError):
+    """Another live process is writing the results folder (a second sweep would run every cell twice)."""
 
 
 @dataclass
@@ -109,6 +119,48 @@ class ResultStore:
 
     def __init__(self, root: str | Path):
         self.root = Path(root)
+
+    @contextmanager
+    def locked(self) -> Iterator[None]:
+        """Hold the folder's lock (``DIR/.lock``, an advisory ``flock``, released by the OS when the process dies,
+        however it dies) for the duration; re-entrant within a process. A folder locked by another process raises
+        FolderLocked at once, naming the holder (pid, host, since when)."""
+        key = self.root.resolve()
+        if key in _HELD:
+            _HELD[key][1] += 1
+            try:
+                yield
+            finally:
+                _HELD[key][1] -= 1
+            return
+        try:
+            import fcntl
+        except ImportError:  # pragma: no cover - Windows: no advisory locks, no protection
+            yield
+            return
+        self.root.mkdir(parents=True, exist_ok=True)
+        fh = open(self.root / LOCK_FILE, "a+")  # noqa: SIM115 - held open for the lock's lifetime
+        try:
+            fcntl.flock(fh, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except BlockingIOError:
+            fh.seek(0)
+            holder = fh.read().strip() or "another process"
+            fh.close()
+            raise FolderLocked(
+                f"{self.root} is in use by {holder}: wait for it to finish (or stop it) before running another "
+                "sweep on this folder"
+            ) from None
+        fh.seek(0)
+        fh.truncate()
+        started = datetime.now(timezone.utc).isoformat(timespec="seconds")
+        fh.write(f"pid {os.getpid()} on host {socket.gethostname()} (since {started})\n")
+        fh.flush()
+        _HELD[key] = [fh, 1]
+        try:
+            yield
+        finally:
+            del _HELD[key]
+            fh.close()  # closing the descriptor releases the flock
 
     def cell_dir(self, cell: Cell) -> Path:
         return self.root / "cells" / f"{cell.label}-{cell.key}"

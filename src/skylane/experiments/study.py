@@ -17,25 +17,19 @@ seeds; rule rows named sdb, a3, a3@vmax) and ``study.json`` (provenance, budget,
 from __future__ import annotations
 
 import dataclasses
-import sys
 import time
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from skylane.config import ConfigError, SkylaneConfig, atomic_write_text, from_dict
+from skylane.config import ConfigError, SkylaneConfig, atomic_write_text, from_dict, read_toml
 from skylane.experiments.executors import Executor
 from skylane.experiments.grid import Cell, _merge
 from skylane.experiments.results import BOUND_METRICS, Results
 from skylane.experiments.runner import RunCell, train_and_evaluate
 from skylane.experiments.store import ResultStore, write_json
 from skylane.experiments.sweep import SweepReport, run_sweep
-
-if sys.version_info >= (3, 11):
-    import tomllib
-else:  # pragma: no cover
-    import tomli as tomllib
 
 __all__ = [
     "FULL",
@@ -86,10 +80,7 @@ class Variant:
 
 
 def _read_variants(path: Path) -> dict[str, Variant]:
-    try:
-        data = tomllib.loads(path.read_text())
-    except tomllib.TOMLDecodeError as err:
-        raise ValueError(f"{path}: not valid TOML ({err})") from None
+    data = read_toml(path)
     variants = {}
     for name, table in data.items():
         if not isinstance(table, Mapping) or set(table) - {"doc", "config"}:
@@ -376,12 +367,22 @@ def run_study(
     retry_failed: bool = False,
 ) -> tuple[SweepReport, Path]:
     """Run (or resume) the study's cells under ``out_dir``, then write REPORT.md, the figures and summary.json."""
-    from skylane.experiments.figures import write_panels
-    from skylane.experiments.reproduce import _compute_seconds, provenance
 
     start = time.perf_counter()
     out_dir = Path(out_dir)
     cells = study_cells(variants, budget, bdqn)
+    with ResultStore(out_dir).locked():
+        return _study(
+            out_dir, cells, variants, budget, bdqn, executor, run_cell, progress, command, retry_failed, start
+        )
+
+
+def _study(
+    out_dir, cells, variants, budget, bdqn, executor, run_cell, progress, command, retry_failed, start
+):
+    from skylane.experiments.figures import write_panels
+    from skylane.experiments.reproduce import _compute_seconds, provenance
+
     sweep = run_sweep(
         cells, out_dir, run_cell=run_cell, executor=executor, retry_failed=retry_failed, progress=progress
     )

@@ -93,11 +93,26 @@ def run_sweep(
 ) -> SweepReport:
     """Run every unfinished cell of ``cells`` under ``out_dir`` (see the module docstring).
 
-    ``executor`` defaults to local worker processes, one per core; it is closed here only if created here.
+    ``executor`` defaults to local worker processes, one per core; it is closed here only if created here. The
+    folder is locked for the sweep's duration (ResultStore.locked): a second sweep on it fails at once.
     """
+    with ResultStore(out_dir).locked():
+        return _run_sweep(cells, out_dir, run_cell, executor, retry_failed, progress, table_format)
+
+
+def _run_sweep(cells, out_dir, run_cell, executor, retry_failed, progress, table_format) -> SweepReport:
     start = time.perf_counter()
     cells = unique_cells(cells)
     store = ResultStore(out_dir)
+    if table_format not in ("csv", "parquet"):  # before any cell runs, not after all of them
+        raise ValueError(f"table format {table_format!r} is unknown: allowed csv, parquet")
+    if table_format == "parquet":
+        try:
+            import pyarrow  # noqa: F401
+        except ImportError:
+            raise ValueError(
+                "Parquet tables need pyarrow (pip install pyarrow); use the csv format instead"
+            ) from None
     pending = store.pending(cells, retry_failed)
     pending_keys = {c.key for c in pending}
     report = SweepReport(total=len(cells))

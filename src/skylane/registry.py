@@ -1,0 +1,15 @@
+"""The names of skylane's extensible families, in one import-light place (no NumPy, numba or torch): the CLI's
+choices, the config's and the sweep grid's checks derive from these tuples, so a new entry is named once here.
+
+- ``LEARNERS``: the learning algorithms (skylane.agents);
+- ``POLICIES``: the rule-based association policies (skylane.baselines), each with a default transport rule;
+- ``TRANSPORTS``: the transport rules a rule policy can fly (``NAME@TRANSPORT``, e.g. ``a3@vmax``).
+"""
+
+from __future__ import annotations
+
+__all__ = ["LEARNERS", "POLICIES", "TRANSPORTS"]
+
+LEARNERS = ("bdqn", "bddqn", "ddqn")
+POLICIES = ("sdb", "max-sir", "a3", "sticky", "greedy-wr", "random")
+TRANSPORTS = ("autopilot", "vmax", "idle", "random")

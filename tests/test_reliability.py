@@ -1,0 +1,218 @@
+"""Nothing lost, nothing run twice, every bad input named: the failure modes found by hostile testing, each with the
+test that failed before its fix."""
+
+from __future__ import annotations
+
+import os
+import signal
+import subprocess
+import sys
+import textwrap
+import time
+from pathlib import Path
+
+import pytest
+import typer
+from typer.testing import CliRunner
+
+from experiments_fakes import fake_run
+from skylane.agents import train
+from skylane.agents.checkpoint import CheckpointError
+from skylane.agents.commands import train_command
+from skylane.config import ConfigError, SkylaneConfig, atomic_write_text, load_config, with_overrides
+from skylane.experiments.executors import InlineExecutor, make_executor
+from skylane.experiments.grid import GridSpec, load_grid
+from skylane.experiments.store import FolderLocked, ResultStore
+from skylane.experiments.sweep import run_sweep
+
+TINY = {"episode.duration": 4, "bs.n_bs": 6, "agent.learning_starts": 8, "agent.buffer_size": 100}
+TINY |= {"agent.hidden": [8, 8], "agent.value_hidden": 4, "agent.advantage_hidden": 4}
+
+
+def tiny() -> SkylaneConfig:
+    return with_overrides(SkylaneConfig(), TINY)
+
+
+# --------------------------------------------------------------------------------------------------- training
+def test_resume_without_its_metrics_csv_is_an_error(tmp_path):
+    train(tiny(), 2, tmp_path, progress=False, tensorboard=False)
+    (tmp_path / "metrics.csv").unlink()
+    with pytest.raises(CheckpointError, match=r"metrics\.csv is missing.*2 episodes"):
+        train(tiny(), 4, tmp_path, resume=True, progress=False, tensorboard=False)
+
+
+def test_a_resumed_metrics_csv_has_one_line_ending(tmp_path):
+    train(tiny(), 2, tmp_path, progress=False, tensorboard=False)
+    train(tiny(), 4, tmp_path, resume=True, progress=False, tensorboard=False)
+    data = (tmp_path / "metrics.csv").read_bytes()
+    assert b"\r" not in data and data.count(b"\n") == 5  # header + 4 episodes
+
+
+def test_a_killed_checkpoint_write_leaves_no_temp_file_behind(tmp_path):
+    train(tiny(), 2, tmp_path, progress=False, tensorboard=False)
+    stale = tmp_path / ".checkpoint.pt.abc123.tmp"  # what a SIGKILL during save_checkpoint leaves
+    stale.write_bytes(b"half a checkpoint")
+    train(tiny(), 3, tmp_path, resume=True, progress=False, tensorboard=False)
+    assert not stale.exists()
+
+
+def test_train_resume_on_an_empty_folder_is_an_error(tmp_path):
+    app = typer.Typer()
+    app.command()(train_command)
+    result = CliRunner().invoke(app, ["--out", str(tmp_path / "empty"), "--resume", "--episodes", "1"])
+    assert result.exit_code == 2 and "holds no checkpoint.pt to resume" in result.output
+
+
+def test_atomic_writes_reach_the_disk_before_the_rename(tmp_path, monkeypatch):
+    synced = []
+    real = os.fsync
+    monkeypatch.setattr(os, "fsync", lambda fd: synced.append(fd) or real(fd))
+    atomic_write_text(tmp_path / "result.json", "{}")
+    assert len(synced) == 2  # the file, then its folder (the rename)
+    assert (tmp_path / "result.json").read_text() == "{}"
+
+
+# ----------------------------------------------------------------------------------------------- bad input
+@pytest.mark.parametrize("speed", [99.0, 12.0])
+def test_a_target_speed_off_the_set_points_is_refused(speed):
+    with pytest.raises(
+        ConfigError, match=r"uavs.target_speed.*one of target_speeds \[5.0, 10.0, 15.0, 20.0\]"
+    ):
+        with_overrides(SkylaneConfig(), {"uavs.target_speed": speed})
+
+
+def test_an_empty_trunk_is_refused_at_load_time(tmp_path):
+    path = tmp_path / "c.toml"
+    path.write_text("[agent]\nhidden = []\n")
+    with pytest.raises(ConfigError, match=r"agent.hidden"):
+        load_config(path)
+
+
+def test_a_binary_config_file_is_named_not_a_traceback(tmp_path):
+    path = tmp_path / "c.toml"
+    path.write_bytes(b"\x89PNG\r\n\x1a\n\xff\xfe")
+    with pytest.raises(ConfigError, match="UTF-8 TOML text file"):
+        load_config(path)
+    from skylane.cli import app
+
+    result = CliRunner().invoke(app, ["config", "validate", str(path)])
+    assert result.exit_code == 2 and "UTF-8" in result.output
+
+
+@pytest.mark.parametrize(("value", "shown"), [("2.5", "2.5"), ('"ten"', "'ten'"), ("0", "0")])
+def test_grid_episodes_must_be_a_positive_integer(tmp_path, value, shown):
+    path = tmp_path / "g.toml"
+    path.write_text(f"[grid]\nalgos = ['sdb']\nepisodes = {value}\n")
+    with pytest.raises(ValueError, match=f"grid 'episodes' = {shown} is invalid: allowed an integer >= 1"):
+        load_grid(path)
+
+
+def test_negative_workers_are_refused():
+    with pytest.raises(ValueError, match="workers = -1 is invalid"):
+        make_executor("local", workers=-1)
+
+
+def test_parquet_without_pyarrow_fails_before_any_cell_runs(tmp_path, monkeypatch):
+    import builtins
+
+    real_import = builtins.__import__
+
+    def no_pyarrow(name, *args, **kwargs):
+        if name.startswith("pyarrow"):
+            raise ImportError(name)
+        return real_import(name, *args, **kwargs)
+
+    monkeypatch.setattr(builtins, "__import__", no_pyarrow)
+    ran = []
+    cells = GridSpec(algos=("sdb",), eval_episodes=2).cells()
+    with pytest.raises(ValueError, match="pyarrow"):
+        run_sweep(cells, tmp_path, run_cell=lambda c, w: ran.append(c) or fake_run(c, w), executor=InlineExecutor(),
+                  progress=False, table_format="parquet")  # fmt: skip
+    assert not ran
+    with pytest.raises(ValueError, match="xlsx"):
+        run_sweep(
+            cells, tmp_path, run_cell=fake_run, executor=InlineExecutor(), progress=False, table_format="xlsx"
+        )
+
+
+# ------------------------------------------------------------------------------------------- one sweep at a time
+def test_a_second_sweep_on_a_locked_folder_fails_at_once_naming_the_holder(tmp_path):
+    code = textwrap.dedent(
+        f"""
+        import time
+        from skylane.experiments.store import ResultStore
+        with ResultStore({str(tmp_path)!r}).locked():
+            print("locked", flush=True)
+            time.sleep(60)
+        """
+    )
+    holder = subprocess.Popen([sys.executable, "-c", code], stdout=subprocess.PIPE, text=True)
+    try:
+        assert holder.stdout.readline().strip() == "locked"
+        cells = GridSpec(algos=("sdb",), eval_episodes=2).cells()
+        start = time.perf_counter()
+        with pytest.raises(FolderLocked, match=f"pid {holder.pid} on host"):
+            run_sweep(cells, tmp_path, run_cell=fake_run, executor=InlineExecutor(), progress=False)
+        assert time.perf_counter() - start < 5
+        assert not ResultStore(tmp_path).is_done(cells[0])
+    finally:
+        holder.kill()
+        holder.wait()
+    # the holder died without unlocking: the OS released its lock, and the folder is usable again
+    report = run_sweep(cells, tmp_path, run_cell=fake_run, executor=InlineExecutor(), progress=False)
+    assert report.ok and len(report.ran) == 1
+
+
+def test_the_lock_is_reentrant_within_a_process(tmp_path):
+    store = ResultStore(tmp_path)
+    with store.locked(), store.locked():
+        assert (tmp_path / ".lock").read_text().startswith(f"pid {os.getpid()} ")
+
+
+# ------------------------------------------------------------------------------------------ orphaned workers
+@pytest.mark.slow
+def test_workers_die_with_a_killed_sweep(tmp_path):
+    tests = Path(__file__).parent
+    code = textwrap.dedent(
+        f"""
+        import sys
+        sys.path.insert(0, {str(tests)!r})
+        from experiments_fakes import sleepy_run
+        from skylane.experiments.executors import LocalExecutor
+        from skylane.experiments.grid import GridSpec
+        from skylane.experiments.sweep import run_sweep
+        if __name__ == "__main__":
+            run_sweep(GridSpec(algos=("sdb",), seeds=(0, 1), eval_episodes=2).cells(), {str(tmp_path)!r},
+                      run_cell=sleepy_run, executor=LocalExecutor(2), progress=False)
+        """
+    )
+    script = tmp_path / "sweep.py"
+    script.write_text(code)
+    parent = subprocess.Popen([sys.executable, str(script)], env={**os.environ, "PYTHONPATH": str(tests)})
+    pids: list[int] = []
+    deadline = time.time() + 60
+    while len(pids) < 2 and time.time() < deadline:
+        pids = [int(p.read_text()) for p in tmp_path.glob("cells/*/work/pid") if p.read_text()]
+        time.sleep(0.2)
+    assert len(pids) == 2, "the workers never started their cells"
+    parent.send_signal(signal.SIGKILL)
+    parent.wait()
+    deadline = time.time() + 10
+    alive = pids
+    while alive and time.time() < deadline:
+        alive = [p for p in pids if _alive(p)]
+        time.sleep(0.2)
+    assert not alive, f"workers {alive} outlived their sweep"
+    assert not list(tmp_path.glob("cells/*/result.json"))  # nothing half-recorded
+
+
+def _alive(pid: int) -> bool:
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    try:  # a zombie (dead, not yet reaped) counts as dead
+        with open(f"/proc/{pid}/stat") as fh:
+            return fh.read().split()[2] != "Z"
+    except OSError:
+        return False
