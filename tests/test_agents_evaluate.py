@@ -210,12 +210,23 @@ def test_train_on_a_missing_gpu_is_a_clear_error(tmp_path):
     config_file = save_config(scenario(), tmp_path / "small.toml")
     args = ["train", "--episodes", "1", "--out", str(tmp_path / "run"), "--config", str(config_file)]
     result = CliRunner().invoke(cli(), [*args, "--device", "cuda"])
-    assert result.exit_code == 1 and "no CUDA GPU" in result.output  # the machine, not the command: a runtime error
+    assert (
+        result.exit_code == 1 and "no CUDA GPU" in result.output
+    )  # the machine, not the command: a runtime error
 
 
 def test_train_prints_json(tmp_path):
     config_file = save_config(scenario(), tmp_path / "small.toml")
-    args = ["train", "--episodes", "2", "--out", str(tmp_path / "run"), "--config", str(config_file), "--json"]
+    args = [
+        "train",
+        "--episodes",
+        "2",
+        "--out",
+        str(tmp_path / "run"),
+        "--config",
+        str(config_file),
+        "--json",
+    ]
     result = CliRunner().invoke(cli(), args)
     assert result.exit_code == 0, result.output
     out = json.loads(result.output)

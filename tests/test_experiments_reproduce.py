@@ -264,18 +264,32 @@ def test_provenance_ignores_changes_to_the_results_it_writes(tmp_path, monkeypat
 
 def test_sweep_and_reproduce_print_json(tmp_path):
     runner = CliRunner()
-    args = ["sweep", "--out", str(tmp_path / "s"), "--algo", "sdb", "--algo", "a3@vmax", "--eval-episodes", "2"]
+    args = [
+        "sweep",
+        "--out",
+        str(tmp_path / "s"),
+        "--algo",
+        "sdb",
+        "--algo",
+        "a3@vmax",
+        "--eval-episodes",
+        "2",
+    ]
     res = runner.invoke(_app(), [*args, "--n-bs", "5", "--workers", "0", "--json"])
     assert res.exit_code == 0, res.output
     out = json.loads(res.output)
     assert out["ran"] == 2 and out["failed"] == [] and out["tables"]["eval"].endswith("eval_episodes.csv")
     budget = Budget("t", episodes=4, seeds=1, eval_episodes=2, smooth_window=2, n_bs_values=(5, 15))
-    reproduce(tmp_path / "r", budget, executor=InlineExecutor(), run_cell=fake_run, progress=False, command="t")
+    reproduce(
+        tmp_path / "r", budget, executor=InlineExecutor(), run_cell=fake_run, progress=False, command="t"
+    )
     res = runner.invoke(_app(), ["reproduce", "--report-only", "--out", str(tmp_path / "r"), "--json"])
     assert res.exit_code == 0, res.output
     out = json.loads(res.output)
     assert [c["number"] for c in out["claims"]] == list(range(1, 8)) and out["figures"].endswith("figures")
     res = runner.invoke(_app(), ["sweep", "--out", str(tmp_path / "s"), "--algo", "sdb", "--format", "xlsx"])
     assert res.exit_code == 2 and "xlsx" in res.output
-    res = runner.invoke(_app(), ["sweep", "--out", str(tmp_path / "s"), "--algo", "sdb", "--backend", "slurm"])
+    res = runner.invoke(
+        _app(), ["sweep", "--out", str(tmp_path / "s"), "--algo", "sdb", "--backend", "slurm"]
+    )
     assert res.exit_code == 2 and "slurm" in res.output

@@ -127,7 +127,9 @@ def test_render_command_writes_a_readable_gif(tmp_path):
     bad = CliRunner().invoke(
         app, ["render", "--policy", "nope", "--out", str(out), "--config", str(cfg_path)]
     )
-    assert bad.exit_code == 2 and "is not one of" in bad.output and "sticky" in bad.output  # typer lists the choices
+    assert (
+        bad.exit_code == 2 and "is not one of" in bad.output and "sticky" in bad.output
+    )  # typer lists the choices
 
 
 def test_mp4_without_ffmpeg_is_a_clear_error(tmp_path, monkeypatch):
