@@ -118,19 +118,19 @@ def test_result_json_is_written_last(tmp_path, monkeypatch):
     cell = SPEC.cells()[0]
     store = ResultStore(tmp_path)
     outcome = CellOutcome(cell.key, True, 1.0, [{"a": 1}], [{"a": 2}], {"x": 1.0})
-    real = store_module.atomic_write_text
+    real = store_module.atomic_write
 
-    def fail_on_eval(path, text):
-        if path.name == "eval.csv":
+    def fail_on_eval(path, write):
+        if path.name == "eval.csv.gz":
             raise OSError("disk full")
-        return real(path, text)
+        return real(path, write)
 
-    monkeypatch.setattr(store_module, "atomic_write_text", fail_on_eval)
+    monkeypatch.setattr(store_module, "atomic_write", fail_on_eval)
     with pytest.raises(OSError):
         store.write_outcome(cell, outcome)
     assert not store.is_done(cell)  # train.csv is there, but without result.json the cell is pending
     assert store.pending([cell]) == [cell]
-    monkeypatch.setattr(store_module, "atomic_write_text", real)
+    monkeypatch.setattr(store_module, "atomic_write", real)
     store.write_outcome(cell, outcome)
     assert store.is_done(cell) and json.loads((store.cell_dir(cell) / "result.json").read_text())[
         "summary"
@@ -176,3 +176,22 @@ def test_killed_sweep_loses_only_the_cell_in_flight(tmp_path):
     calls: list[str] = []
     report = run_sweep(cells, out, run_cell=counting(calls), executor=InlineExecutor(), progress=False)
     assert sorted(calls) == sorted(c.label for c in cells if c not in done) and report.ok
+
+
+def test_cell_tables_are_gzipped_deterministically_and_old_plain_ones_still_read(tmp_path):
+    import gzip
+
+    cell = SPEC.cells()[0]
+    store = ResultStore(tmp_path)
+    outcome = CellOutcome(cell.key, True, 1.0, [{"a": 1.5}], [{"b": 2}], {"x": 1.0})
+    store.write_outcome(cell, outcome)
+    folder = store.cell_dir(cell)
+    first = (folder / "train.csv.gz").read_bytes()
+    store.write_outcome(cell, outcome)
+    assert (folder / "train.csv.gz").read_bytes() == first  # no time stamp in the gzip header
+    assert store.cell_rows(cell, "train")[0]["a"] == 1.5 and not (folder / "train.csv").exists()
+    # a cell written before the compression: its plain CSV is read the same way
+    text = gzip.decompress((folder / "eval.csv.gz").read_bytes()).decode()
+    (folder / "eval.csv.gz").unlink()
+    (folder / "eval.csv").write_text(text)
+    assert store.cell_rows(cell, "eval") == [{**cell.columns(), "episode": 0, "b": 2}]

@@ -389,13 +389,12 @@ def _reproduce(
 def _reevaluate(out_dir: Path, cells: list[Cell], progress: bool) -> dict[str, Any]:
     """Re-evaluate the finished cells whose evaluation has no bounds yet (see :func:`reproduce`)."""
     from skylane.experiments.runner import reevaluate_cell
-    from skylane.experiments.store import read_rows
 
     store = ResultStore(out_dir)
     stale = [
         c
         for c in cells
-        if store.is_done(c) and "comm_oracle" not in (read_rows(store.cell_dir(c) / "eval.csv") or [{}])[0]
+        if store.is_done(c) and "comm_oracle" not in (store.cell_rows(c, "eval") or [{}])[0]
     ]
     done, skipped, worst = [], [], 0.0
     for i, cell in enumerate(stale):

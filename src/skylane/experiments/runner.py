@@ -143,7 +143,7 @@ def reevaluate_cell(cell: Cell, cell_dir: Path) -> tuple[list[dict[str, Any]], f
     else:
         policy = make_policy(cell.algo, config, seed=cell.eval_seed)
     rows = agents.evaluate(config, policy, cell.eval_episodes, seed=cell.eval_seed).rows
-    old = read_rows(cell_dir / "eval.csv")
+    old = next((read_rows(p) for p in (cell_dir / "eval.csv.gz", cell_dir / "eval.csv") if p.is_file()), [])
     if len(old) != len(rows):
         raise ReevaluationError(
             f"cell {cell.label}: {len(old)} recorded evaluation episodes, {len(rows)} now"

@@ -3,14 +3,14 @@
 Layout of ``DIR``::
 
     DIR/cells/<label>-<key>/cell.json     the cell: its identity (resolved config, budget, version) and label
-    DIR/cells/<label>-<key>/train.csv     one row per training episode (SPEC.md section 8 metrics)
-    DIR/cells/<label>-<key>/eval.csv      one row per evaluation episode
+    DIR/cells/<label>-<key>/train.csv.gz  one row per training episode (SPEC.md section 8 metrics), gzipped
+    DIR/cells/<label>-<key>/eval.csv.gz   one row per evaluation episode (older cells: plain .csv, read alike)
     DIR/cells/<label>-<key>/policy.pt     a learned cell's greedy policy (weights only, skylane.agents.save_policy)
     DIR/cells/<label>-<key>/result.json   written last: the cell is done (status, wall time, summary)
     DIR/cells/<label>-<key>/failed.json   instead of result.json: the error and its traceback
     DIR/cells/<label>-<key>/work/         the learner's own files (checkpoints, its metrics CSV)
-    DIR/train_episodes.csv                tidy: one row per (cell, training episode), all cells
-    DIR/eval_episodes.csv                 tidy: one row per (cell, evaluation episode), all cells
+    DIR/train_episodes.csv                tidy: one row per (cell, training episode), all cells (derived: the
+    DIR/eval_episodes.csv                 cells' tables concatenated; rebuilt by every sweep and --report-only)
 
 Every file is written to a temporary name in the same folder and moved into place with ``os.replace`` (atomic
 on POSIX), and ``result.json`` comes after the CSVs, so "result.json exists" means "the cell is complete".
@@ -19,6 +19,7 @@ on POSIX), and ``result.json`` comes after the CSVs, so "result.json exists" mea
 from __future__ import annotations
 
 import csv
+import gzip
 import io
 import json
 import math
@@ -88,8 +89,9 @@ def _parse(value: str) -> Any:
 
 
 def read_rows(path: Path) -> list[dict[str, Any]]:
-    """Rows of a CSV file, numbers parsed (empty cells are NaN)."""
-    with open(path, newline="") as fh:
+    """Rows of a CSV file (gzipped if its name ends in .gz), numbers parsed (empty cells are NaN)."""
+    opener = gzip.open if str(path).endswith(".gz") else open
+    with opener(path, "rt", newline="") as fh:
         return [{k: _parse(v) for k, v in row.items()} for row in csv.DictReader(fh)]
 
 
@@ -202,8 +204,13 @@ class ResultStore:
         # seed, which the cell's key already determines)
         columns = cell.columns()
         tidy = [{**columns, "episode": i, **_without(row, columns)} for i, row in enumerate(rows)]
-        path = self.cell_dir(cell) / f"{kind}.csv"
-        atomic_write_text(path, rows_to_csv(tidy, _columns([columns, {"episode": 0}, *tidy])))
+        text = rows_to_csv(tidy, _columns([columns, {"episode": 0}, *tidy]))
+        # gzip with no name and no time in its header: the same rows give the same bytes, so a committed cell
+        # only changes in git when its numbers do
+        data = gzip.compress(text.encode(), compresslevel=9, mtime=0)
+        folder = self.cell_dir(cell)
+        atomic_write(folder / f"{kind}.csv.gz", lambda tmp: Path(tmp).write_bytes(data))
+        (folder / f"{kind}.csv").unlink(missing_ok=True)  # a cell written before the tables were compressed
 
     def rewrite_evaluation(
         self, cell: Cell, rows: Sequence[dict[str, Any]], summary: dict[str, Any], note: dict
@@ -223,8 +230,12 @@ class ResultStore:
         return json.loads((self.cell_dir(cell) / "failed.json").read_text())
 
     def cell_rows(self, cell: Cell, kind: str) -> list[dict[str, Any]]:
-        path = self.cell_dir(cell) / f"{kind}.csv"
-        return read_rows(path) if path.is_file() else []
+        """A cell's training or evaluation rows (``kind`` "train" or "eval"); [] if it has none."""
+        for name in (f"{kind}.csv.gz", f"{kind}.csv"):  # cells written before the tables were compressed: .csv
+            path = self.cell_dir(cell) / name
+            if path.is_file():
+                return read_rows(path)
+        return []
 
     def consolidate(self, cells: Iterable[Cell], fmt: str = "csv") -> dict[str, Path]:
         """Write the tidy tables over the finished ``cells`` (``fmt`` "csv" or "parquet"); returns their
