@@ -89,3 +89,12 @@ def sleepy_run(cell: Cell, work_dir: Path) -> CellRun:
     (work_dir / "pid").write_text(str(os.getpid()))
     time.sleep(60)
     return fake_run(cell, work_dir)
+
+
+def slow_fake_run(cell: Cell, work_dir: Path) -> CellRun:
+    """``fake_run`` after 0.2-0.5 s, noting its worker's pid in ``work_dir/pids`` (the fault-injection test kills
+    sweeps part-way and then looks for orphans)."""
+    with open(work_dir / "pids", "a") as fh:
+        fh.write(f"{os.getpid()}\n")
+    time.sleep(0.2 + 0.3 * (zlib.crc32(cell.key.encode()) % 100) / 100)
+    return fake_run(cell, work_dir)

@@ -206,6 +206,19 @@ def test_workers_die_with_a_killed_sweep(tmp_path):
     assert not list(tmp_path.glob("cells/*/result.json"))  # nothing half-recorded
 
 
+def _children(pid: int) -> list[int]:
+    """The pids whose parent is ``pid`` (Linux /proc)."""
+    out = []
+    for stat in Path("/proc").glob("[0-9]*/stat"):
+        try:
+            fields = stat.read_text().rsplit(")", 1)[1].split()
+        except OSError:
+            continue
+        if int(fields[1]) == pid:
+            out.append(int(stat.parent.name))
+    return out
+
+
 def _alive(pid: int) -> bool:
     try:
         os.kill(pid, 0)
@@ -216,3 +229,66 @@ def _alive(pid: int) -> bool:
             return fh.read().split()[2] != "Z"
     except OSError:
         return False
+
+
+FAULT_SWEEP = """
+import sys
+sys.path.insert(0, {tests!r})
+from experiments_fakes import slow_fake_run
+from skylane.experiments.executors import LocalExecutor
+from skylane.experiments.grid import GridSpec
+from skylane.experiments.sweep import run_sweep
+if __name__ == "__main__":
+    cells = GridSpec(algos=("sdb", "a3", "bddqn"), n_bs=(5, 15), seeds=(0, 1), episodes=3, eval_episodes=2).cells()
+    run_sweep(cells, sys.argv[1], run_cell=slow_fake_run, executor=LocalExecutor(2), progress=False,
+              retry_failed=True)
+"""
+
+
+@pytest.mark.slow
+def test_sweeps_killed_at_random_points_lose_nothing_and_run_nothing_twice(tmp_path):
+    import random
+
+    from experiments_fakes import fake_run as plain
+    from skylane.experiments.store import read_rows
+
+    tests = Path(__file__).parent
+    script = tmp_path / "sweep.py"
+    script.write_text(FAULT_SWEEP.format(tests=str(tests)))
+    out = tmp_path / "out"
+    cells = GridSpec(
+        algos=("sdb", "a3", "bddqn"), n_bs=(5, 15), seeds=(0, 1), episodes=3, eval_episodes=2
+    ).cells()
+    rng = random.Random(7)
+    watched = 0
+    for attempt in range(20):
+        proc = subprocess.Popen([sys.executable, str(script), str(out)])
+        time.sleep(rng.uniform(0.3, 2.0))
+        if rng.random() < 0.5:  # a worker first (its cells in flight are recorded as failed, then retried)
+            pids = [int(p) for f in out.glob("cells/*/work/pids") for p in f.read_text().split()]
+            live = [p for p in pids if _alive(p)]
+            if live:
+                os.kill(rng.choice(live), signal.SIGKILL)
+                time.sleep(rng.uniform(0.0, 0.5))
+        children = _children(proc.pid)  # the workers and multiprocessing's resource tracker
+        proc.send_signal(signal.SIGKILL)
+        proc.wait()
+        deadline = time.time() + 5  # the watchdog polls every 0.5 s
+        while any(_alive(p) for p in children) and time.time() < deadline:
+            time.sleep(0.1)
+        orphans = [p for p in children if _alive(p)]
+        assert not orphans, f"attempt {attempt}: processes {orphans} outlived their sweep"
+        watched += len(children) >= 3  # two workers and the tracker were up when the sweep died
+    assert watched >= 10
+    proc = subprocess.run([sys.executable, str(script), str(out)], timeout=120)
+    assert proc.returncode == 0
+    store = ResultStore(out)
+    assert all(store.is_done(c) for c in cells)
+    # the same tables as one uninterrupted run (each cell once, none half-written)
+    clean = tmp_path / "clean"
+    run_sweep(cells, clean, run_cell=plain, executor=InlineExecutor(), progress=False)
+    for kind in ("train", "eval"):
+        key = lambda r: (r["cell"], r["episode"])  # noqa: E731
+        got = sorted(read_rows(out / f"{kind}_episodes.csv"), key=key)
+        want = sorted(read_rows(clean / f"{kind}_episodes.csv"), key=key)
+        assert got == want, kind

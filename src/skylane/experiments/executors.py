@@ -63,17 +63,16 @@ class InlineExecutor:
         pass
 
 
-def _worker_init() -> None:
-    """A worker runs single-threaded and dies with its parent: a SIGKILLed sweep (no chance to stop its pool) must
-    leave no worker computing a cell nobody will record, nor one waiting forever for the next."""
+def _worker_init(parent: int) -> None:
+    """A worker runs single-threaded and dies with its parent, the sweep's process ``parent``: a SIGKILLed sweep
+    (no chance to stop its pool) must leave no worker computing a cell nobody will record, nor one waiting forever
+    for the next. (The parent's pid comes from the parent: a worker that starts after its death sees pid 1.)"""
     single_thread()
-    parent = os.getppid()
 
     def watch() -> None:
-        while True:
+        while os.getppid() == parent:
             time.sleep(0.5)
-            if os.getppid() != parent:  # re-parented: the sweep is gone
-                os._exit(1)
+        os._exit(1)  # re-parented: the sweep is gone
 
     threading.Thread(target=watch, name="skylane-parent-watch", daemon=True).start()
 
@@ -87,7 +86,9 @@ class LocalExecutor:
 
     def _new_pool(self) -> cf.ProcessPoolExecutor:
         context = multiprocessing.get_context("spawn")
-        return cf.ProcessPoolExecutor(self.workers, mp_context=context, initializer=_worker_init)
+        return cf.ProcessPoolExecutor(
+            self.workers, mp_context=context, initializer=_worker_init, initargs=(os.getpid(),)
+        )
 
     def run(self, jobs: Sequence[Job]) -> Iterator[CellOutcome]:
         if not jobs:

@@ -392,9 +392,7 @@ def _reevaluate(out_dir: Path, cells: list[Cell], progress: bool) -> dict[str, A
 
     store = ResultStore(out_dir)
     stale = [
-        c
-        for c in cells
-        if store.is_done(c) and "comm_oracle" not in (store.cell_rows(c, "eval") or [{}])[0]
+        c for c in cells if store.is_done(c) and "comm_oracle" not in (store.cell_rows(c, "eval") or [{}])[0]
     ]
     done, skipped, worst = [], [], 0.0
     for i, cell in enumerate(stale):

@@ -231,7 +231,10 @@ class ResultStore:
 
     def cell_rows(self, cell: Cell, kind: str) -> list[dict[str, Any]]:
         """A cell's training or evaluation rows (``kind`` "train" or "eval"); [] if it has none."""
-        for name in (f"{kind}.csv.gz", f"{kind}.csv"):  # cells written before the tables were compressed: .csv
+        for name in (
+            f"{kind}.csv.gz",
+            f"{kind}.csv",
+        ):  # cells written before the tables were compressed: .csv
             path = self.cell_dir(cell) / name
             if path.is_file():
                 return read_rows(path)
