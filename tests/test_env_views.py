@@ -437,3 +437,34 @@ def test_sb3_ppo_and_maskable_ppo_train_a_few_thousand_steps():
         obs, _, terminated, truncated, _ = single.step(action)
         if terminated or truncated:
             break
+
+
+def test_parallel_state_max_cycles_and_dict_observations():
+    env = skylane.parallel_env(config=SHORT, max_cycles=5, dict_obs=True)
+    obs, infos = env.reset(seed=3)
+    assert env.state().shape == env.state_space.shape
+    np.testing.assert_array_equal(
+        env.state(), np.concatenate([obs[a]["observation"] for a in env.possible_agents])
+    )
+    for agent in env.agents:
+        assert env.observation_space(agent).contains(obs[agent])
+        np.testing.assert_array_equal(obs[agent]["action_mask"], np.concatenate(infos[agent]["action_mask"]))
+    steps = 0
+    while env.agents:
+        obs, _, _, _, infos = env.step({a: np.array([1, 0]) for a in env.agents})
+        steps += 1
+        for agent in obs:
+            np.testing.assert_array_equal(
+                obs[agent]["action_mask"], np.concatenate(infos[agent]["action_mask"])
+            )
+    assert steps == 5  # max_cycles is the episode length
+
+
+def test_gym_dict_observations():
+    env = gymnasium.make(skylane.ENV_ID, config=SHORT, dict_obs=True)
+    obs, info = env.reset(seed=0)
+    assert env.observation_space.contains(obs)
+    np.testing.assert_array_equal(obs["action_mask"], info["action_mask"].reshape(-1))
+    np.testing.assert_array_equal(obs["action_mask"].astype(bool), env.unwrapped.action_masks())
+    obs, *_ = env.step(env.action_space.sample())
+    assert env.observation_space.contains(obs)

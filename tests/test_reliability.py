@@ -292,3 +292,107 @@ def test_sweeps_killed_at_random_points_lose_nothing_and_run_nothing_twice(tmp_p
         got = sorted(read_rows(out / f"{kind}_episodes.csv"), key=key)
         want = sorted(read_rows(clean / f"{kind}_episodes.csv"), key=key)
         assert got == want, kind
+
+
+def _scalars(tb_dir: Path, tag: str) -> list[int]:
+    from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
+
+    acc = EventAccumulator(str(tb_dir), size_guidance={"scalars": 0})
+    acc.Reload()
+    return [e.step for e in acc.Scalars(tag)] if tag in acc.Tags()["scalars"] else []
+
+
+def test_a_killed_and_resumed_run_logs_each_step_once(tmp_path, monkeypatch):
+    from skylane.agents import training
+
+    real_step = training.TrainingRun.step
+    calls = {"rows": 0}
+
+    def dies_after_three_episodes(self):
+        rows, losses = real_step(self)
+        calls["rows"] += len(rows)
+        if calls["rows"] >= 3:
+            raise KeyboardInterrupt("SIGKILL stand-in: no final checkpoint")
+        return rows, losses
+
+    monkeypatch.setattr(training.TrainingRun, "step", dies_after_three_episodes)
+    with pytest.raises(KeyboardInterrupt):
+        train(tiny(), 6, tmp_path, progress=False, checkpoint_every=2)  # checkpoint after episode 2 only
+    monkeypatch.setattr(training.TrainingRun, "step", real_step)
+    train(tiny(), 6, tmp_path, resume=True, progress=False, checkpoint_every=2)
+    for tag in ("charts/episodic_return", "charts/transport_return", "charts/comm_return"):
+        steps = _scalars(tmp_path / "tb", tag)
+        assert len(steps) == 6 and len(set(steps)) == 6, (tag, steps)
+    assert len(_scalars(tmp_path / "tb", "charts/episodic_length")) == 6
+
+
+def test_tensorboard_has_cleanrls_tags_and_the_config(tmp_path):
+    from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
+
+    train(tiny(), 2, tmp_path, progress=False)
+    acc = EventAccumulator(str(tmp_path / "tb"))
+    acc.Reload()
+    scalars = set(acc.Tags()["scalars"])
+    assert {
+        "charts/episodic_return",
+        "charts/episodic_length",
+        "charts/collision_rate",
+        "charts/SPS",
+    } <= scalars
+    text = acc.Tensors("config/text_summary")[0].tensor_proto.string_val[0].decode()
+    assert "n_bs = 6" in text  # the resolved config, as TOML
+
+
+def test_an_empty_checkpoint_gives_a_reason(tmp_path):
+    from skylane.agents.checkpoint import load_checkpoint
+
+    (tmp_path / "checkpoint.pt").write_bytes(b"")
+    with pytest.raises(CheckpointError, match="is empty"):
+        load_checkpoint(tmp_path / "checkpoint.pt")
+    (tmp_path / "checkpoint.pt").write_bytes(b"PK\x03\x04 not really a zip")
+    with pytest.raises(CheckpointError, match=r"not a loadable skylane checkpoint: \S"):
+        load_checkpoint(tmp_path / "checkpoint.pt")
+
+
+def test_a_damaged_checkpoint_in_a_sweep_cell_is_moved_aside_not_retried_forever(tmp_path):
+    from skylane.experiments.runner import train_and_evaluate
+
+    cell = GridSpec(algos=("bddqn",), n_bs=(6,), episodes=2, eval_episodes=2, base=tiny()).cells()[0]
+    work = tmp_path / "work"
+    work.mkdir()
+    (work / "checkpoint.pt").write_bytes(b"garbage")
+    (work / "metrics.csv").write_text("episode\n0\n")
+    run = train_and_evaluate(cell, work)
+    assert len(run.train_rows) == 2 and "moved to" in run.summary["restarted"]
+    kept = list(work.glob("damaged-*/checkpoint.pt"))
+    assert len(kept) == 1 and kept[0].read_bytes() == b"garbage"
+
+
+def test_unusable_out_paths_are_named(tmp_path, monkeypatch):
+    import errno
+
+    from skylane.cli import app
+
+    runner = CliRunner()
+    a_file = tmp_path / "a_file"
+    a_file.write_text("x")
+    res = runner.invoke(app, ["sweep", "--out", str(a_file), "--algo", "sdb", "--workers", "0"])
+    assert res.exit_code == 2 and "is a file" in res.output
+    res = runner.invoke(app, ["plot", "radio", "--out", str(a_file)])
+    assert res.exit_code == 2 and "is a file" in res.output
+    folder = tmp_path / "movie.gif"
+    folder.mkdir()
+    res = runner.invoke(app, ["render", "--out", str(folder)])
+    assert res.exit_code == 2 and "is a folder" in res.output
+    # a read-only file system (as root, permissions alone would not stop the write)
+    read_only = tmp_path / "ro"
+    real_mkdir = Path.mkdir
+
+    def mkdir(self, *args, **kwargs):
+        if str(self).startswith(str(read_only)):
+            raise OSError(errno.EROFS, "Read-only file system", str(self))
+        return real_mkdir(self, *args, **kwargs)
+
+    monkeypatch.setattr(Path, "mkdir", mkdir)
+    res = runner.invoke(app, ["sweep", "--out", str(read_only / "x"), "--algo", "sdb", "--workers", "0"])
+    assert res.exit_code == 1 and "cannot write the results" in res.output and "Read-only" in res.output

@@ -61,7 +61,13 @@ def plot_radio(
     """Path loss, LoS probability, antenna pattern and an SIR map (3GPP TR 36.777 / TR 38.901)."""
     from skylane.radio.plots import write_radio_figures
 
-    for path in write_radio_figures(out, seed=seed):
+    if out.exists() and not out.is_dir():
+        _fail(f"--out {out} is a file: give a folder for the figures")
+    try:
+        paths = write_radio_figures(out, seed=seed)
+    except OSError as err:
+        _fail(f"cannot write the figures under {out}: {err}")
+    for path in paths:
         typer.echo(str(path))
 
 

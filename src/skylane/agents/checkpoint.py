@@ -115,10 +115,15 @@ def load_checkpoint(path: str | os.PathLike[str], map_location: str | torch.devi
     path = Path(path)
     if not path.is_file():
         raise CheckpointError(f"no checkpoint at {path}")
+    if path.stat().st_size == 0:
+        raise CheckpointError(
+            f"{path} is empty (0 bytes): not a skylane checkpoint, or a write that never finished"
+        )
     try:
         state = torch.load(path, map_location=map_location, weights_only=True)
     except Exception as err:  # torch raises several types for foreign / unsafe / truncated files
-        raise CheckpointError(f"{path} is not a loadable skylane checkpoint: {err}") from err
+        reason = str(err).strip() or type(err).__name__
+        raise CheckpointError(f"{path} is not a loadable skylane checkpoint: {reason}") from err
     if not isinstance(state, dict) or state.get("format") != FORMAT:
         raise CheckpointError(f"{path} is not a skylane agent checkpoint")
     if state.get("version") != VERSION:

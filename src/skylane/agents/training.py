@@ -421,8 +421,14 @@ def _loop(
     if tensorboard:
         from torch.utils.tensorboard import SummaryWriter
 
-        # purge_step drops TensorBoard points logged after the checkpoint by an interrupted earlier call
-        writer = SummaryWriter(str(paths[TENSORBOARD_DIR]), purge_step=run.global_step or None)
+        # purge_step drops the TensorBoard points an interrupted earlier call logged after its checkpoint, which
+        # this call logs again; TensorBoard drops steps >= purge_step, and the checkpoint's own step was logged
+        # before it was saved, so the purge starts one step later
+        writer = SummaryWriter(
+            str(paths[TENSORBOARD_DIR]), purge_step=run.global_step + 1 if run.global_step else None
+        )
+        if not run.global_step:  # the resolved config, once per run, as TOML (the run's own config.toml)
+            writer.add_text("config", "```toml\n" + paths[CONFIG_FILE].read_text() + "```", 0)
     table = _MetricsCsv(paths[METRICS_FILE], run.episodes)
     recent: deque[dict[str, Any]] = deque(maxlen=RECENT_EPISODES)
     pending: list[torch.Tensor] = []
@@ -456,9 +462,15 @@ def _loop(
                 recent.append(row)
                 if writer is not None:
                     step = row["global_step"]
+                    # CleanRL's tags, so its dashboards and scripts read a skylane run as they read their own
+                    writer.add_scalar(
+                        "charts/episodic_return", row["transport_return"] + row["comm_return"], step
+                    )
+                    writer.add_scalar("charts/episodic_length", row["length"], step)
                     writer.add_scalar("charts/transport_return", row["transport_return"], step)
                     writer.add_scalar("charts/comm_return", row["comm_return"], step)
                     writer.add_scalar("charts/ho_rate", row["ho_rate"], step)
+                    writer.add_scalar("charts/collision_rate", row["collision_rate"], step)
                     writer.add_scalar("charts/epsilon", row["epsilon"], step)
                     writer.add_scalar("charts/SPS", sps, step)
             bar.update(

@@ -402,6 +402,10 @@ class AerialHighwayCore:
             shadow_n = np.stack([self.rngs[e].standard_normal(shape) for e in envs])
         return los_u, shadow_n
 
+    def observations(self) -> np.ndarray:
+        """[E, U, D] float32: a copy of the current observation of every UAV (zeros for one that is done)."""
+        return self._obs.copy()
+
     def action_mask(self) -> np.ndarray:
         """[E, U, 5 + n_rf] bool: every meta-action is valid; tele indices past the candidate list are masked."""
         mask = np.empty((self.n_envs, self.n_uavs, N_TRANSPORT_ACTIONS + self.n_rf), dtype=bool)

@@ -30,7 +30,7 @@ from gymnasium.vector.utils import batch_space
 
 from skylane.config import SkylaneConfig
 from skylane.env.core import METRIC_KEYS, AerialHighwayCore, StepResult
-from skylane.env.parallel import ConfigLike, RenderedView
+from skylane.env.parallel import ConfigLike, RenderedView, _with_mask_space
 
 __all__ = ["ENV_ID", "AerialHighwayEnv", "AerialHighwayVectorEnv"]
 
@@ -88,9 +88,18 @@ class AerialHighwayEnv(RenderedView, gymnasium.Env):
 
     metadata: ClassVar[dict[str, Any]] = {"render_modes": ["rgb_array"], "render_fps": RENDER_FPS}
 
-    def __init__(self, config: ConfigLike = None, render_mode: str | None = None, **overrides: Any):
+    def __init__(
+        self,
+        config: ConfigLike = None,
+        render_mode: str | None = None,
+        *,
+        dict_obs: bool = False,
+        **overrides: Any,
+    ):
         self._open(config, render_mode, overrides)
-        self.observation_space, self.action_space = _spaces(self.core)
+        self.dict_obs = dict_obs
+        box, self.action_space = _spaces(self.core)
+        self.observation_space = _with_mask_space(box, self.core, dict_obs)
         self._done = True
         self._handover = np.zeros(self.core.n_uavs, dtype=bool)
 
@@ -105,7 +114,13 @@ class AerialHighwayEnv(RenderedView, gymnasium.Env):
         self._done = False
         self._handover[:] = False
         info = {"serving_bs": self.core.serving[0].copy(), "action_mask": mask[0].astype(np.int8)}
-        return obs[0].reshape(-1), info
+        return self._obs(obs[0], mask[0]), info
+
+    def _obs(self, obs: np.ndarray, mask: np.ndarray) -> Any:
+        flat = obs.reshape(-1)
+        return (
+            {"observation": flat, "action_mask": mask.reshape(-1).astype(np.int8)} if self.dict_obs else flat
+        )
 
     def step(self, action: Any) -> tuple[np.ndarray, float, bool, bool, dict[str, Any]]:
         if self._done:
@@ -119,7 +134,8 @@ class AerialHighwayEnv(RenderedView, gymnasium.Env):
         info["action_mask"] = res.next_mask[0].astype(np.int8)
         if res.episodes:
             info["metrics"] = dict(res.episodes[0])
-        return res.next_obs[0].reshape(-1), float(_mean_reward(res)[0]), terminated, truncated, info
+        obs = self._obs(res.next_obs[0], res.next_mask[0])
+        return obs, float(_mean_reward(res)[0]), terminated, truncated, info
 
     def action_masks(self) -> np.ndarray:
         """Flat bool mask [U * (5 + n_rf)] of the current observation (sb3-contrib MaskablePPO's hook)."""
@@ -201,7 +217,7 @@ class AerialHighwayVectorEnv(RenderedView, VectorEnv):
         obs = res.obs.reshape(self.num_envs, -1)
         return obs, _mean_reward(res), terminated, truncated, info
 
-    def _rebuild(self, config: SkylaneConfig) -> None:
+    def _rebuild(self, config: SkylaneConfig) -> None:  # the vector view has no dict_obs (yet)
         self.__init__(self.num_envs, config, render_mode=self.render_mode)  # type: ignore[misc]
 
     def render(self) -> tuple[np.ndarray, ...] | None:

@@ -93,7 +93,7 @@ class RenderedView:
         self._rebuild(new)
 
     def _rebuild(self, config: SkylaneConfig) -> None:
-        self.__init__(config, render_mode=self.render_mode)  # type: ignore[misc]
+        self.__init__(config, render_mode=self.render_mode, dict_obs=self.dict_obs)  # type: ignore[misc]
 
     def _frames(self, handovers: Sequence[np.ndarray | None]) -> list[np.ndarray] | None:
         """One RGB frame per env copy (render_mode "rgb_array"), or None with a warning without a render_mode."""
@@ -114,6 +114,17 @@ class RenderedView:
             self._renderer = None
 
 
+def _with_mask_space(box: gymnasium.spaces.Box, core: AerialHighwayCore, dict_obs: bool) -> gymnasium.Space:
+    """``box``, or with ``dict_obs`` the dict RLlib and Tianshou expect: {"observation": box, "action_mask": int8 0/1
+    of the canonical mask layout (the meta-actions, then the candidate indices; repeated per UAV in the single-agent
+    view)}."""
+    if not dict_obs:
+        return box
+    n = (core.action_dims[0] + core.action_dims[1]) * (box.shape[0] // core.obs_dim)
+    mask = gymnasium.spaces.Box(0, 1, (n,), dtype=np.int8)
+    return gymnasium.spaces.Dict({"observation": box, "action_mask": mask})
+
+
 def _branch_masks(mask: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """A UAV's flat int8 [5 + n_rf] mask as (meta-action mask, candidate mask) views: what
     ``MultiDiscrete([5, n_rf]).sample(mask=...)`` (and PettingZoo's API test, which samples with it) expects."""
@@ -131,7 +142,11 @@ class AerialHighwayParallelEnv(RenderedView, ParallelEnv):
       masks, [5] for the meta-action and [n_rf] for the candidate index, the form Gymnasium's
       ``MultiDiscrete.sample(mask=...)`` takes; tele indices past the candidate list are 0) and, on the episode's last step,
       ``metrics`` (SPEC.md section 8 metrics; not ``episode``, which Gymnasium's RecordEpisodeStatistics and SB3's
-      Monitor write). ``reset()`` infos carry ``serving_bs`` and ``action_mask``
+      Monitor write).
+    - ``state()`` / ``state_space``: every UAV's observation stacked (for a centralised critic);
+    - ``dict_obs=True``: observations are ``{"observation", "action_mask"}`` dicts (RLlib's and Tianshou's masked
+      form), the mask in the canonical layout int8 [5 + n_rf] (the meta-actions, then the candidate indices), the
+      same array as the info's tuple, joined; ``max_cycles``: the episode length (PettingZoo's name). ``reset()`` infos carry ``serving_bs`` and ``action_mask``
       only.
     """
 
@@ -145,18 +160,28 @@ class AerialHighwayParallelEnv(RenderedView, ParallelEnv):
         self,
         config: ConfigLike = None,
         render_mode: str | None = None,
+        *,
+        dict_obs: bool = False,
+        max_cycles: int | None = None,
         **overrides: Any,
     ):
+        if max_cycles is not None:  # PettingZoo's name for the episode length
+            overrides = {**overrides, "episode__duration": max_cycles}
         self._open(config, render_mode, overrides)
+        self.dict_obs = dict_obs
         self.possible_agents = [f"uav_{k}" for k in range(self.core.n_uavs)]
         self.agents: list[str] = []
         self._live_set: set[str] = set()
         self._index = {agent: k for k, agent in enumerate(self.possible_agents)}
         # the same space object on every call (the API test requires it; action-space seeding relies on it)
-        self._obs_spaces = {
-            a: gymnasium.spaces.Box(self.core.obs_low, self.core.obs_high, dtype=np.float32)
-            for a in self.possible_agents
-        }
+        box = gymnasium.spaces.Box(self.core.obs_low, self.core.obs_high, dtype=np.float32)
+        self._obs_spaces = {a: _with_mask_space(box, self.core, dict_obs) for a in self.possible_agents}
+        # the centralised state (a centralised critic's input): every UAV's observation, stacked
+        self.state_space = gymnasium.spaces.Box(
+            np.tile(self.core.obs_low, self.core.n_uavs),
+            np.tile(self.core.obs_high, self.core.n_uavs),
+            dtype=np.float32,
+        )
         self._action_spaces = {
             a: gymnasium.spaces.MultiDiscrete(list(self.core.action_dims)) for a in self.possible_agents
         }
@@ -188,7 +213,14 @@ class AerialHighwayParallelEnv(RenderedView, ParallelEnv):
             a: {"serving_bs": int(serving[k]), "action_mask": _branch_masks(mask[k])}
             for k, a in enumerate(self.agents)
         }
-        return {a: obs[0, k] for k, a in enumerate(self.agents)}, infos
+        return {a: self._obs(obs[0, k], mask[k]) for k, a in enumerate(self.agents)}, infos
+
+    def _obs(self, obs: np.ndarray, mask: np.ndarray) -> Any:
+        return {"observation": obs, "action_mask": mask} if self.dict_obs else obs
+
+    def state(self) -> np.ndarray:
+        """Every UAV's current observation, stacked [U * obs_dim] (zeros for a UAV that is done)."""
+        return self.core.observations()[0].reshape(-1)
 
     def step(self, actions: Mapping[str, Any]) -> tuple[dict, dict, dict, dict, dict]:
         """One slot; ``actions`` maps every live agent to its (meta-action, candidate index)."""
@@ -220,7 +252,7 @@ class AerialHighwayParallelEnv(RenderedView, ParallelEnv):
         next_obs, masks = res.next_obs[0], res.next_mask[0].astype(np.int8)
         obs, rewards, terms, truncs, infos = {}, {}, {}, {}, {}
         for agent, k in zip(live, ks, strict=True):
-            obs[agent] = next_obs[k]  # the true successor, never an autoreset's first observation
+            obs[agent] = self._obs(next_obs[k], masks[k])  # the true successor, never an autoreset's first
             rewards[agent] = r_tran[k] + r_tele[k]
             terms[agent], truncs[agent] = term[k], trunc[k]
             infos[agent] = {

@@ -495,6 +495,8 @@ def render_command(
         _fail(str(err))
     if out.suffix.lower() not in (".gif", ".mp4"):
         _fail(f"--out {out}: the suffix must be .gif or .mp4")
+    if out.is_dir():
+        _fail(f"--out {out} is a folder: give a file name ending in .gif or .mp4")
     if out.suffix.lower() == ".mp4" and _ffmpeg_exe() is None:
         _fail("--out .mp4 needs ffmpeg (pip install imageio-ffmpeg, or ffmpeg on PATH); use a .gif instead")
     if checkpoint is not None:
@@ -517,7 +519,10 @@ def render_command(
         frames, metrics = render_episode(cfg, agent, seed=seed, caption=f"skylane · {label} · seed {seed}")
     except ValueError as err:  # e.g. a checkpoint trained with another n_rf than --config's
         _fail(str(err))
-    write_video(frames, out, fps)
+    try:
+        write_video(frames, out, fps)
+    except OSError as err:
+        _fail(f"cannot write {out}: {err}")
     typer.echo(f"{out}: {len(frames)} frames, {metrics['length']} slots")
     if frame is not None:
         frame.parent.mkdir(parents=True, exist_ok=True)

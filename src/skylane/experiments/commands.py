@@ -49,13 +49,17 @@ def _fail(message: str, code: int = 2) -> None:
 @contextmanager
 def _resumable(out: Path) -> Iterator[None]:
     """Ctrl-C, or SIGTERM (which the sweep turns into KeyboardInterrupt): say what is kept and how to go on; a
-    folder another sweep holds is a runtime error (exit code 1), not a traceback."""
+    folder another sweep holds, or one that cannot be written, is a runtime error (exit code 1), not a traceback."""
     from skylane.experiments.store import FolderLocked
 
+    if out.exists() and not out.is_dir():
+        _fail(f"--out {out} is a file: give a folder (a new one, or a results folder to resume)")
     try:
         yield
     except FolderLocked as err:
         _fail(str(err), code=1)
+    except OSError as err:  # a read-only file system, no space, no permission
+        _fail(f"cannot write the results under {out}: {err}", code=1)
     except KeyboardInterrupt:
         typer.secho(
             f"interrupted: the finished cells are recorded in {out}; run the same command again to resume "

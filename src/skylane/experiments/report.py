@@ -397,6 +397,10 @@ def render_report(
         f"Command: `{meta.get('command', '')}`  ",
         f"skylane {meta.get('skylane', '')}, commit `{meta.get('commit', 'unknown')}`  ",
         f"Machine: {meta.get('machine', '')}, Python {meta.get('python', '')}  ",
+        "Bit-identical results hold on the same CPU model only: the learner's floating-point rounding (PyTorch's CPU "
+        "kernels) differs between CPU models and vendors, so another machine reproduces the statistics, not the "
+        "bits; a verdict whose interval touches its bound can flip (the quick budget's claims 2 and 5 did, between "
+        "an Intel and an AMD host).  ",
         f"Wall time: {_fmt_s(meta.get('wall_s', 0.0))} for this invocation "
         f"(sweep {_fmt_s(meta.get('sweep_wall_s'))}){_total_wall(meta)}; the cells' own compute time adds "
         f"up to {_fmt_s(meta.get('cell_compute_s', 0.0))}.",

@@ -102,7 +102,18 @@ def train_and_evaluate(cell: Cell, work_dir: Path) -> CellRun:
     if cell.learned:
         # the tidy tables carry every per-episode metric, so the TensorBoard logs would only cost time and
         # disk
-        result = agents.train(config, cell.episodes, work_dir, resume=True, progress=False, tensorboard=False)
+        try:
+            result = agents.train(
+                config, cell.episodes, work_dir, resume=True, progress=False, tensorboard=False
+            )
+        except agents.CheckpointError as err:
+            # a damaged checkpoint would fail every retry the same way: keep it aside for inspection and train the
+            # cell afresh (its history is in the moved files too)
+            aside = _move_aside(work_dir)
+            summary["restarted"] = f"{err}; moved to {aside}"
+            result = agents.train(
+                config, cell.episodes, work_dir, resume=True, progress=False, tensorboard=False
+            )
         train_rows = read_rows(Path(result.metrics_csv))
         policy = agents.load_policy(result.checkpoint)
         summary["train_wall_s"] = float(result.wall_s)
@@ -164,3 +175,14 @@ def reevaluate_cell(cell: Cell, cell_dir: Path) -> tuple[list[dict[str, Any]], f
                 )
             worst = max(worst, diff)
     return rows, worst
+
+
+def _move_aside(work_dir: Path) -> Path:
+    """Move a cell's learner files (checkpoint, metrics) into ``work_dir/damaged-<UTC time>/``; returns that folder."""
+    stamp = time.strftime("%Y%m%dT%H%M%SZ", time.gmtime())
+    aside = work_dir / f"damaged-{stamp}"
+    aside.mkdir(parents=True, exist_ok=True)
+    for name in ("checkpoint.pt", "metrics.csv"):
+        if (work_dir / name).exists():
+            os.replace(work_dir / name, aside / name)
+    return aside
