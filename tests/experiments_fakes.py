@@ -1,4 +1,4 @@
-"""Fake cell runners for the experiment tests: SPEC.md section 8 metrics with known trends, no learning.
+"""Fake cell runners for the experiment tests: docs/MODEL.md section 8 metrics with known trends, no learning.
 
 Module-level functions, so that spawned worker processes and Ray tasks can import them by name (the tests
 folder is on the driver's sys.path, which spawned children inherit).

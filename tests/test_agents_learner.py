@@ -1,4 +1,4 @@
-"""Hand-computed checks of skylane's branching learner (SPEC.md section 7): one test per pitfall.
+"""Hand-computed checks of skylane's branching learner (docs/MODEL.md section 7): one test per pitfall.
 
 The networks here are "constant": every weight zero, so Q depends only on the output biases, which the tests
 set to the value V and the advantages A_d written in each comment. All arithmetic is spelled out.

@@ -1,4 +1,4 @@
-"""A short BDDQN training run must beat random flying and association by a clear margin (issue 5)."""
+"""A short BDDQN training run must beat random flying and association by a clear margin."""
 
 from __future__ import annotations
 

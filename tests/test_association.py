@@ -1,4 +1,4 @@
-"""Association on hand-built cases (SPEC.md section 4): candidates, Eq. 11-12 weighted rate, quota, handovers."""
+"""Association on hand-built cases (docs/MODEL.md section 4): candidates, Eq. 11-12 weighted rate, quota, handovers."""
 
 from __future__ import annotations
 

@@ -1,4 +1,4 @@
-"""Rule-based baselines (SPEC.md section 7) against the core's own candidate data."""
+"""Rule-based baselines (docs/MODEL.md section 7) against the core's own candidate data."""
 
 from __future__ import annotations
 

@@ -1,4 +1,4 @@
-"""The validated config tree: SPEC.md defaults, TOML round trip, and a clear error for each kind of bad input."""
+"""The validated config tree: the defaults, TOML round trip, and a clear error for each kind of bad input."""
 
 from __future__ import annotations
 
@@ -19,7 +19,7 @@ def test_defaults_are_spec_defaults():
     assert (cfg.area.width_m, cfg.area.height_m) == (2000.0, 1000.0)
     assert cfg.bs.n_bs == 15 and cfg.radio.h_bs_m == 0.0 and cfg.radio.fc_ghz == 2.1
     assert cfg.highway.lanes_count == 5 and cfg.highway.lane_width_m == 4.0
-    # lane k centre at y = 500 + (k - 2) * 4 (SPEC.md section 2)
+    # lane k centre at y = 500 + (k - 2) * 4 (docs/MODEL.md section 2)
     assert cfg.highway.lane0_y_m == 492.0
     assert cfg.highway.altitudes_m == (100.0,) * 5
     assert cfg.uavs.n_uavs == 5 and cfg.uavs.target_speeds == (5.0, 10.0, 15.0, 20.0)

@@ -1,4 +1,4 @@
-"""The batched env core (SPEC.md sections 2, 4, 6, 8): invariants, hand-built scenarios, determinism, bad input."""
+"""The batched env core (docs/MODEL.md sections 2, 4, 6, 8): invariants, hand-built scenarios, determinism, bad input."""
 
 from __future__ import annotations
 

@@ -1,4 +1,4 @@
-"""Rewards (Eqs. 13-14 with SPEC.md section 6's normalisation) and the observation layout, by hand and in the core."""
+"""Rewards (Eqs. 13-14 with docs/MODEL.md section 6's normalisation) and the observation layout, by hand and in the core."""
 
 from __future__ import annotations
 

@@ -32,7 +32,7 @@ def random_actions(rng: np.random.Generator, n_envs: int, n_uavs: int, n_rf: int
 def test_overrides_use_double_underscore_for_the_dotted_path():
     cfg = resolve_config(None, bs__n_bs=10, uavs__target_speed=20.0, seed=3)
     assert (cfg.bs.n_bs, cfg.uavs.target_speed, cfg.seed) == (10, 20.0, 3)
-    assert cfg.association == SkylaneConfig().association  # untouched sections keep SPEC.md's defaults
+    assert cfg.association == SkylaneConfig().association  # untouched sections keep their defaults
     with pytest.raises(ConfigError, match=r"bs\.n_bs"):
         resolve_config(None, bs__n_bs=0)
     assert resolve_config({"bs": {"n_bs": 3}}, seed=4).bs.n_bs == 3  # a dict, as highway-env users write one
@@ -84,7 +84,7 @@ def test_parallel_spaces_rewards_and_infos():
         assert rewards[agent] == pytest.approx(info["r_tran"] + info["r_tele"])
         assert 0.0 <= info["r_tran"] <= 1.0 and 0.0 <= info["r_tele"] <= 1.0
         assert info["serving_bs"] == int(core.serving[0, int(agent[4:])])
-        assert info["handover"] is False  # the first attachment is not a handover (SPEC.md section 4)
+        assert info["handover"] is False  # the first attachment is not a handover (docs/MODEL.md section 4)
         assert obs[agent] in env.observation_space(agent)
         mask = core.action_mask()[0, int(agent[4:])]
         assert np.array_equal(np.concatenate(info["action_mask"]), mask.astype(np.int8))

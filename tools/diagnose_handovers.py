@@ -2,7 +2,7 @@
 
 For every handover on evaluation episodes it records whether the old BS was still in the UAV's candidate list
 B_k when the UAV chose (a *voluntary* handover) or had left it (*forced*), the SIR of the new serving link minus
-the old one's (both on the geometry the UAV observed, SPEC.md section 4), and, for the learned agent, how much
+the old one's (both on the geometry the UAV observed, docs/MODEL.md section 4), and, for the learned agent, how much
 the comm branch's Q-value of the chosen candidate exceeds that of staying (Eq. 15 Q-values). The rule-based
 baselines run on the same episodes for comparison.
 

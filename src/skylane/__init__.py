@@ -12,7 +12,7 @@ ENV_ID = "skylane/AerialHighway-v0"
 def parallel_env(config: Any = None, render_mode: str | None = None, **overrides: Any) -> Any:
     """The PettingZoo ParallelEnv of the paper's multi-UAV MDP (AerialHighwayParallelEnv).
 
-    ``config``: a skylane.config.SkylaneConfig, a TOML path, or None (SPEC.md's defaults). ``overrides`` use
+    ``config``: a skylane.config.SkylaneConfig, a TOML path, or None (the defaults of docs/MODEL.md). ``overrides`` use
     ``section__field`` names for skylane.config.with_overrides' dotted paths, e.g. ``parallel_env(bs__n_bs=10,
     uavs__target_speed=20.0)`` is ``{"bs.n_bs": 10, "uavs.target_speed": 20.0}``; top-level fields by bare
     name.

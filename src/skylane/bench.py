@@ -1,4 +1,4 @@
-"""``skylane bench``: every speed figure of skylane in one run, single-threaded (SPEC.md issues 2-5)."""
+"""``skylane bench``: every speed figure of skylane in one run, single-threaded."""
 
 from __future__ import annotations
 

@@ -27,7 +27,9 @@ def _fail(message: str) -> None:
 
 @config_app.command("show")
 def config_show(
-    file: Annotated[Path | None, typer.Argument(help="a TOML file; default: SPEC.md defaults")] = None,
+    file: Annotated[
+        Path | None, typer.Argument(help="a TOML file; default: skylane's defaults (docs/MODEL.md)")
+    ] = None,
 ):
     """Print the resolved config as TOML (defaults filled in)."""
     import tomli_w

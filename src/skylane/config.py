@@ -1,6 +1,6 @@
-"""One validated configuration tree for skylane (SPEC.md sections 2-7).
+"""One validated configuration tree for skylane (docs/MODEL.md sections 2-7).
 
-Every section is a frozen dataclass whose defaults are the SPEC.md defaults. Each field carries its allowed range in
+Every section is a frozen dataclass whose defaults are the scenario of docs/MODEL.md. Each field carries its allowed range in
 its metadata, so one validator serves all of them: a bad value fails when the config is built or loaded, with a
 message that names the field, the value and what is allowed. Unknown keys in a TOML file are errors, so a typo never
 passes silently (unlike highway-env's config dicts).
@@ -184,7 +184,7 @@ class _Section:
 
 @dataclass(frozen=True)
 class AreaConfig(_Section):
-    """The served area (SPEC.md section 2): x in [0, width_m], y in [0, height_m]."""
+    """The served area (docs/MODEL.md section 2): x in [0, width_m], y in [0, height_m]."""
 
     width_m: float = param(2000.0, lo=0.0, lo_open=True, hi=1e6, doc="extent along the highway (x), m")
     height_m: float = param(1000.0, lo=0.0, lo_open=True, hi=1e6, doc="extent across the highway (y), m")
@@ -192,7 +192,7 @@ class AreaConfig(_Section):
 
 @dataclass(frozen=True)
 class BaseStationConfig(_Section):
-    """Terrestrial base stations (SPEC.md section 2)."""
+    """Terrestrial base stations (docs/MODEL.md section 2)."""
 
     n_bs: int = param(15, lo=1, hi=1000, doc="number of BSs")
     layout: str = param(
@@ -212,7 +212,7 @@ class BaseStationConfig(_Section):
 
 @dataclass(frozen=True)
 class HighwayConfig(_Section):
-    """The straight aerial highway along +x (SPEC.md section 2); lane 0 is the leftmost (smallest y)."""
+    """The straight aerial highway along +x (docs/MODEL.md section 2); lane 0 is the leftmost (smallest y)."""
 
     lanes_count: int = param(5, lo=1, hi=64, doc="number of lanes")
     lane_width_m: float = param(4.0, lo=0.0, lo_open=True, hi=100.0, doc="lane width, m")
@@ -246,7 +246,7 @@ class HighwayConfig(_Section):
 
 @dataclass(frozen=True)
 class UavConfig(_Section):
-    """The UAVs: controlled agents and IDM/MOBIL background traffic (SPEC.md sections 2 and 5)."""
+    """The UAVs: controlled agents and IDM/MOBIL background traffic (docs/MODEL.md sections 2 and 5)."""
 
     n_uavs: int = param(5, lo=1, hi=256, doc="controlled UAVs (the agents)")
     n_background: int = param(0, lo=0, hi=256, doc="background UAVs flown by IDM/MOBIL")
@@ -299,7 +299,7 @@ class UavConfig(_Section):
 
 @dataclass(frozen=True)
 class RadioConfig(_Section):
-    """The ground-to-air channel and link (SPEC.md section 3; 3GPP TR 36.777 Annex B, TR 38.901 antenna)."""
+    """The ground-to-air channel and link (docs/MODEL.md section 3; 3GPP TR 36.777 Annex B, TR 38.901 antenna)."""
 
     scenario: str = param("uma-av", choices=("uma-av", "umi-av", "rma-av"), doc="TR 36.777 aerial scenario")
     fc_ghz: float = param(2.1, lo=0.5, hi=100.0, doc="carrier frequency, GHz")
@@ -327,7 +327,7 @@ class RadioConfig(_Section):
 
 @dataclass(frozen=True)
 class AssociationConfig(_Section):
-    """Candidates, weighted rate, quota and handover accounting (SPEC.md section 4)."""
+    """Candidates, weighted rate, quota and handover accounting (docs/MODEL.md section 4)."""
 
     n_rf: int = param(5, lo=1, hi=64, doc="candidate BSs per UAV (the tele action size)")
     d_th_m: float = param(1000.0, lo=0.0, lo_open=True, doc="maximal BS-UAV distance d_th (3D), m")
@@ -356,7 +356,7 @@ class AssociationConfig(_Section):
 
 @dataclass(frozen=True)
 class RewardConfig(_Section):
-    """Rewards, Eqs. 13-14 with SPEC.md section 6's normalisation."""
+    """Rewards, Eqs. 13-14 with docs/MODEL.md section 6's normalisation."""
 
     w1: float = param(0.3, lo=0.0, hi=1.0, doc="speed weight of r_tran")
     w2: float = param(0.7, lo=0.0, hi=1.0, doc="collision weight of r_tran")
@@ -378,7 +378,7 @@ class RewardConfig(_Section):
 
 @dataclass(frozen=True)
 class EpisodeConfig(_Section):
-    """Slots and physics (SPEC.md section 1)."""
+    """Slots and physics (docs/MODEL.md section 1)."""
 
     duration: int = param(40, lo=1, hi=100_000, doc="slots per episode (truncation)")
     simulation_frequency: int = param(15, lo=1, hi=1000, doc="physics substeps per second")
@@ -395,7 +395,7 @@ class EpisodeConfig(_Section):
 
 @dataclass(frozen=True)
 class ObservationConfig(_Section):
-    """Per-UAV observation (SPEC.md section 6)."""
+    """Per-UAV observation (docs/MODEL.md section 6)."""
 
     vehicles_count: int = param(5, lo=1, hi=64, doc="kinematics rows V (self first, then nearest UAVs)")
     x_range_m: float = param(
@@ -413,7 +413,7 @@ class ObservationConfig(_Section):
 
 @dataclass(frozen=True)
 class AgentConfig(_Section):
-    """Learner hyperparameters (SPEC.md section 7; the paper's Adam lr, gamma and batch, the rest documented)."""
+    """Learner hyperparameters (docs/MODEL.md section 7; the paper's Adam lr, gamma and batch, the rest documented)."""
 
     algo: str = param("bddqn", choices=LEARNERS, doc="the learner (skylane.registry.LEARNERS)")
     lr: float = param(5e-4, lo=0.0, lo_open=True, hi=1.0, doc="Adam learning rate")
@@ -462,7 +462,7 @@ class AgentConfig(_Section):
 
 @dataclass(frozen=True)
 class SkylaneConfig(_Section):
-    """The whole scenario + learner configuration; ``SkylaneConfig()`` is SPEC.md's default scenario."""
+    """The whole scenario + learner configuration; ``SkylaneConfig()`` is the default scenario (docs/MODEL.md)."""
 
     seed: int = param(0, lo=0, hi=2**63 - 1, doc="master seed (evaluation seeds live above 2**63)")
     area: AreaConfig = field(default_factory=AreaConfig)
@@ -529,7 +529,7 @@ def from_dict(cls: type, data: Mapping[str, Any], prefix: str = "") -> Any:
 
 
 def load_config(path: str | os.PathLike[str]) -> SkylaneConfig:
-    """Load and validate a TOML config file; missing keys take SPEC.md's defaults."""
+    """Load and validate a TOML config file; missing keys take the defaults."""
     return from_dict(SkylaneConfig, read_toml(path))
 
 

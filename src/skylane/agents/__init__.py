@@ -1,4 +1,4 @@
-"""skylane's learning agents (SPEC.md section 7): BDQN, BDDQN and the DDQN baseline, their training,
+"""skylane's learning agents (docs/MODEL.md section 7): BDQN, BDDQN and the DDQN baseline, their training,
 checkpoints and evaluation.
 
 - :func:`train` trains ``config.agent.algo`` on the batched env core and writes metrics, TensorBoard logs, the

@@ -1,6 +1,6 @@
 """The ``skylane train`` and ``skylane evaluate`` commands (typer; registered by skylane.cli).
 
-Options left out keep the value of ``--config`` (or SPEC.md's defaults); options given override it.
+Options left out keep the value of ``--config`` (or skylane's defaults, docs/MODEL.md); options given override it.
 """
 
 from __future__ import annotations
@@ -117,12 +117,12 @@ def evaluate_command(
     as_json: Annotated[bool, typer.Option("--json", help="print one JSON object")] = False,
     config: Annotated[
         Path | None,
-        typer.Option(help="scenario TOML (default: the checkpoint's config, or SPEC.md's defaults)"),
+        typer.Option(help="scenario TOML (default: the checkpoint's config, or skylane's defaults)"),
     ] = None,
     target_speed: Annotated[float | None, typer.Option(help="override the target speed v, m/s")] = None,
     n_bs: Annotated[int | None, typer.Option(help="override the number of base stations")] = None,
 ) -> None:
-    """Evaluate a checkpoint's greedy policy or a baseline and print SPEC.md section 8's metrics, with the bounds of
+    """Evaluate a checkpoint's greedy policy or a baseline and print docs/MODEL.md section 8's metrics, with the bounds of
     skylane.oracle on the same trajectories (comm_oracle, comm_optimality, min_ho_rate)."""
     if (checkpoint is None) == (policy is None):
         _fail("give exactly one of --checkpoint PATH or --policy NAME")

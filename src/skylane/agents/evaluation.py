@@ -1,4 +1,4 @@
-"""Evaluation of a policy on episodes never used in training (SPEC.md sections 8-9), one path for every
+"""Evaluation of a policy on episodes never used in training (docs/MODEL.md sections 8-9), one path for every
 policy.
 
 A *policy* is any object with ``act(core, obs, mask) -> (actions, autopilot)``, actions int64 [E, U, 2] and
@@ -130,7 +130,7 @@ def load_policy(checkpoint_path: str | Path, device: str | torch.device = "cpu")
 
 @dataclass(frozen=True)
 class EvalResult:
-    """``rows``: one dict per evaluation episode (SPEC.md section 8 metrics, ``episode``, ``seed``);
+    """``rows``: one dict per evaluation episode (docs/MODEL.md section 8 metrics, ``episode``, ``seed``);
     ``summary``: the mean of each metric over the episodes, and ``episodes``."""
 
     rows: list[dict[str, Any]]
@@ -239,7 +239,7 @@ def evaluate(
 
 
 def summarise(rows: list[dict[str, Any]]) -> dict[str, Any]:
-    """Mean over episodes of each SPEC.md section 8 metric (NaN-aware: mean_sir_db is NaN for a
+    """Mean over episodes of each docs/MODEL.md section 8 metric (NaN-aware: mean_sir_db is NaN for a
     never-connected episode), plus ``episodes``."""
     summary: dict[str, Any] = {}
     for key in SUMMARY_KEYS:

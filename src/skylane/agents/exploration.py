@@ -1,4 +1,4 @@
-"""Epsilon-greedy exploration for branching agents (SPEC.md section 7; the paper's Algorithm 1).
+"""Epsilon-greedy exploration for branching agents (docs/MODEL.md section 7; the paper's Algorithm 1).
 
 Each branch explores on its own coin (the BDQ paper's independent per-branch exploration): with probability
 epsilon a branch's sub-action is replaced by a uniformly random *unmasked* one. For DDQN the single joint

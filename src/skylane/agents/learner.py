@@ -1,4 +1,4 @@
-"""BDQN, BDDQN and DDQN in one small learner (SPEC.md section 7; the paper's Eqs. 15-16, Algorithm 1).
+"""BDQN, BDDQN and DDQN in one small learner (docs/MODEL.md section 7; the paper's Eqs. 15-16, Algorithm 1).
 
 Read top to bottom: the masked building blocks (argmax, dueling aggregation, per-branch gather), the target of
 Eq. 16 and the per-branch loss, then :class:`Learner`, whose :meth:`Learner.update` is sample -> target ->

@@ -1,4 +1,4 @@
-"""The Q-network of skylane's agents (SPEC.md section 7): a shared trunk, a state-value stream, and one
+"""The Q-network of skylane's agents (docs/MODEL.md section 7): a shared trunk, a state-value stream, and one
 advantage branch per action dimension, after the action-branching architecture of Tavakoli et al. 2018
 ("Action Branching Architectures for Deep Reinforcement Learning", the BDQ paper) as used by the paper (its
 Fig. 2, Section IV-C).

@@ -1,4 +1,4 @@
-"""The shared replay buffer of per-UAV transitions (SPEC.md section 7: one buffer for all UAVs).
+"""The shared replay buffer of per-UAV transitions (docs/MODEL.md section 7: one buffer for all UAVs).
 
 A NumPy ring buffer with uniform sampling from its own seeded generator, as CleanRL / Stable-Baselines3 do.
 Each row is one live UAV's slot: obs, the action mask it acted under, (a_tran, a_tele), (r_tran, r_tele), the

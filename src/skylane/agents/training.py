@@ -1,4 +1,4 @@
-"""Training of skylane's learners on the batched env core (SPEC.md section 7; the paper's Algorithm 1).
+"""Training of skylane's learners on the batched env core (docs/MODEL.md section 7; the paper's Algorithm 1).
 
 One shared network acts for every UAV of every env copy (parameter sharing) and learns from one shared replay
 of per-UAV transitions. Per environment step (one slot of all ``agent.n_envs`` copies): act epsilon-greedily,
@@ -6,7 +6,7 @@ step the core, store the live UAVs' transitions (with the true successor, before
 ``n_envs * updates_per_step`` gradient steps once ``learning_starts`` transitions are stored.
 
 Outputs in ``out_dir``: ``metrics.csv`` (one row per training episode: its index, the global step, epsilon and
-SPEC.md section 8's metrics), ``config.toml`` (the resolved config), ``tb/`` (TensorBoard, CleanRL-style tags)
+docs/MODEL.md section 8's metrics), ``config.toml`` (the resolved config), ``tb/`` (TensorBoard, CleanRL-style tags)
 and ``checkpoint.pt``, rewritten atomically every ``checkpoint_every`` episodes and at the end. Resuming
 restores the weights, optimizer, replay, every generator (exploration, replay sampling, each env copy's), the
 env core's state and the counters, so on CPU a run interrupted at N episodes and resumed to 2N matches a
@@ -97,7 +97,7 @@ class TrainingRun:
     """Everything that determines a training run's future: env core, learner, replay, generators, counters.
 
     ``planned_episodes`` sets the epsilon schedule: linear over the first ``eps_fraction`` of the run's
-    nominal ``planned_episodes * duration`` env-copy slots (SPEC.md section 7), then constant.
+    nominal ``planned_episodes * duration`` env-copy slots (docs/MODEL.md section 7), then constant.
     """
 
     def __init__(

@@ -1,4 +1,4 @@
-"""Handover-aware cell association (SPEC.md section 4): candidates, weighted rate, quota, handovers.
+"""Handover-aware cell association (docs/MODEL.md section 4): candidates, weighted rate, quota, handovers.
 
 The heart of the paper's communication side. Everything here works on a batch [n_envs, n_uavs, ...] and compiles
 with numba: the per-UAV loops are short (n_uavs, n_rf) and sequential by nature (the quota resolution visits UAVs in

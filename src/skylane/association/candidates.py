@@ -1,4 +1,4 @@
-"""Candidate sets B_k(t) and the weighted rate of Eqs. 11-12 (SPEC.md section 4)."""
+"""Candidate sets B_k(t) and the weighted rate of Eqs. 11-12 (docs/MODEL.md section 4)."""
 
 from __future__ import annotations
 
@@ -79,7 +79,7 @@ def weighted_rate(
     """Eq. 11-12, weighted rate WR_ik = R_ik / load_ik * (1 - mu_ik) of each candidate slot.
 
     ``load_ik`` is the number of UAVs BS i would serve if k attached to it: n_i(t) + 1 if k is not on i, else n_i(t)
-    (the paper's min(Q_i, n_i) is 0 for an empty BS, SPEC.md section 4). ``mu_ik`` (Eq. 12) is ``ho_penalty`` when
+    (the paper's min(Q_i, n_i) is 0 for an empty BS, docs/MODEL.md section 4). ``mu_ik`` (Eq. 12) is ``ho_penalty`` when
     attaching to i would be a handover. Shapes: rate_bps [E, U, B], cand [E, U, n_rf], serving [E, U], load [E, B].
     Padding slots get -inf.
     """
@@ -106,7 +106,7 @@ def _rank(cand, wr):
 
 
 def rank_candidates(cand: np.ndarray, wr: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Order each candidate list by WR descending, ties by distance (SPEC.md section 4): the tele action's index.
+    """Order each candidate list by WR descending, ties by distance (docs/MODEL.md section 4): the tele action's index.
 
     ``cand`` must come nearest first (as from :func:`candidate_sets`); padding (-inf WR) sorts last. Returns new arrays.
     """

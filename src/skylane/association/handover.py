@@ -1,4 +1,4 @@
-"""Handover, ping-pong and link-failure accounting (SPEC.md section 4)."""
+"""Handover, ping-pong and link-failure accounting (docs/MODEL.md section 4)."""
 
 from __future__ import annotations
 

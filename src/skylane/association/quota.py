@@ -1,4 +1,4 @@
-"""Quota-constrained resolution of the communication actions (SPEC.md section 4)."""
+"""Quota-constrained resolution of the communication actions (docs/MODEL.md section 4)."""
 
 from __future__ import annotations
 

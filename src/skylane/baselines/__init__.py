@@ -1,4 +1,4 @@
-"""Rule-based baselines (SPEC.md section 7): an association rule combined with a transport rule, all batched.
+"""Rule-based baselines (docs/MODEL.md section 7): an association rule combined with a transport rule, all batched.
 
 A policy is any object with ``act(core, obs, mask) -> (actions [E, U, 2], autopilot [E, U] or None)``; the learned
 agents implement the same interface, so evaluation has one path. The association rules read the candidate lists the

@@ -1,6 +1,6 @@
 """The batched multi-UAV environment core: the paper's MDP over [n_envs, n_uavs] arrays.
 
-One slot (paper section III, SPEC.md sections 4-6), for every env copy at once:
+One slot (paper section III, docs/MODEL.md sections 4-6), for every env copy at once:
 
 1. the communication actions pick from the candidate lists the UAVs observed; the quota resolution (in a random order
    drawn each slot) gives the serving BSs; handovers, ping-pongs and link failures are counted;
@@ -69,14 +69,14 @@ class StepResult(NamedTuple):
     truncated: np.ndarray  # [E, U] bool: time limit reached this slot
     valid: np.ndarray  # [E, U] bool: the UAV was flying during this step (a real transition)
     episode_done: np.ndarray  # [E] bool
-    episodes: list[dict[str, Any]]  # SPEC.md section 8 metrics of the episodes that ended here
+    episodes: list[dict[str, Any]]  # docs/MODEL.md section 8 metrics of the episodes that ended here
     serving: np.ndarray  # [E, U] int64: serving BS after this slot's association (-1: none)
     handover: np.ndarray  # [E, U] bool: eta_k(t, t+1)
 
 
 @dataclass
 class _Tally:
-    """Per-UAV sums over the running episode of each env copy, the source of SPEC.md section 8's metrics."""
+    """Per-UAV sums over the running episode of each env copy, the source of docs/MODEL.md section 8's metrics."""
 
     ret_tran: np.ndarray
     ret_tele: np.ndarray
@@ -427,7 +427,7 @@ class AerialHighwayCore:
         t.collided += collided
 
     def _episode_metrics(self, e: int) -> dict[str, Any]:
-        """SPEC.md section 8 for env copy e's finished episode; returns are per-UAV means of the episode sums."""
+        """docs/MODEL.md section 8 for env copy e's finished episode; returns are per-UAV means of the episode sums."""
         t, b = self.tally, self.book
         slots = t.slots[e].sum()
         links = t.connected[e].sum()
@@ -494,6 +494,6 @@ class AerialHighwayCore:
 
 
 def _draw_layout(rng: np.random.Generator, config: SkylaneConfig) -> np.ndarray:
-    """BS positions uniform over the area (SPEC.md section 2)."""
+    """BS positions uniform over the area (docs/MODEL.md section 2)."""
     size = np.array([config.area.width_m, config.area.height_m])
     return rng.random((config.bs.n_bs, 2)) * size

@@ -12,7 +12,7 @@ Both see the whole swarm as one agent, the form Stable-Baselines3 and most singl
   least one UAV is still flying; truncation is not termination;
 - info: per-UAV arrays ``r_tran``, ``r_tele``, ``serving_bs``, ``handover``, ``terminated``, ``truncated``,
   ``alive`` (flying during the step), ``action_mask`` (int8 [U, 5 + n_rf] of the returned observation) and, at
-  the episode's end, ``metrics`` (SPEC.md section 8 metrics; ``episode`` is left to Gymnasium's
+  the episode's end, ``metrics`` (docs/MODEL.md section 8 metrics; ``episode`` is left to Gymnasium's
   RecordEpisodeStatistics and SB3's Monitor, which write it).
 
 Registered on ``import skylane`` as ``skylane/AerialHighway-v0``; ``gymnasium.make_vec(..., num_envs=N,
@@ -109,7 +109,7 @@ class AerialHighwayEnv(RenderedView, gymnasium.Env):
         """A new episode: ``seed`` reseeds the core; None continues its generator (config.seed at first)."""
         super().reset(
             seed=seed
-        )  # Gymnasium's np_random; the core keeps its own generator (SPEC.md section 1)
+        )  # Gymnasium's np_random; the core keeps its own generator (docs/MODEL.md section 1)
         obs, mask = self.core.reset(seed) if seed is not None else self.core.new_episodes()
         self._done = False
         self._handover[:] = False
@@ -156,7 +156,7 @@ class AerialHighwayVectorEnv(RenderedView, VectorEnv):
     Gymnasium 1.x's ``AutoresetMode.SAME_STEP``: the observation of a copy whose episode ended is already the
     first observation of its next episode; the true final observation is ``info["final_obs"][i]`` (an object
     array, None where ``info["_final_obs"]`` is False) and ``info["final_info"]`` holds the final step's
-    ``action_mask`` and the episode's SPEC.md section 8 metrics (arrays [N], masked by ``_final_info``). The
+    ``action_mask`` and the episode's docs/MODEL.md section 8 metrics (arrays [N], masked by ``_final_info``). The
     per-step info arrays are those of :class:`AerialHighwayEnv` with a leading dimension N; ``action_mask``
     belongs to the returned observation. ``reset(seed)`` seeds copy i from ``SeedSequence(seed).spawn(N)[i]``
     (one int) or from ``SeedSequence(seed[i])`` (a list of N ints); without a seed the copies continue their

@@ -1,4 +1,4 @@
-"""The per-UAV observation vector (SPEC.md section 6), built for the whole batch in one compiled kernel.
+"""The per-UAV observation vector (docs/MODEL.md section 6), built for the whole batch in one compiled kernel.
 
 Layout of one UAV's float32 vector (``obs_dim = 5 V + 5 n_rf + 3``):
 

@@ -141,7 +141,7 @@ class AerialHighwayParallelEnv(RenderedView, ParallelEnv):
       ``r_tele``, ``serving_bs`` (-1: disconnected), ``handover`` (eta_k), ``action_mask`` (a tuple of int8
       masks, [5] for the meta-action and [n_rf] for the candidate index, the form Gymnasium's
       ``MultiDiscrete.sample(mask=...)`` takes; tele indices past the candidate list are 0) and, on the episode's last step,
-      ``metrics`` (SPEC.md section 8 metrics; not ``episode``, which Gymnasium's RecordEpisodeStatistics and SB3's
+      ``metrics`` (docs/MODEL.md section 8 metrics; not ``episode``, which Gymnasium's RecordEpisodeStatistics and SB3's
       Monitor write).
     - ``state()`` / ``state_space``: every UAV's observation stacked (for a centralised critic);
     - ``dict_obs=True``: observations are ``{"observation", "action_mask"}`` dicts (RLlib's and Tianshou's masked

@@ -214,13 +214,13 @@ class AerialHighwayRenderer:
         fig.legend(handles=legend, loc="lower left", bbox_to_anchor=(0.768, 0.33), fontsize=8, frameon=False)
 
     def _draw_layout(self, bs_xy: np.ndarray) -> None:
-        """BS glyphs, redrawn only when the layout changes (a reset re-draws it, SPEC.md section 2)."""
+        """BS glyphs, redrawn only when the layout changes (a reset re-draws it, docs/MODEL.md section 2)."""
         key = bs_xy.tobytes()
         if key == self._layout_key:
             return
         self._layout_key = key
         self.bs_dots.set_offsets(bs_xy)
-        boresights = np.deg2rad([0.0, 120.0, 240.0])  # SPEC.md section 3: 3 sectors per BS
+        boresights = np.deg2rad([0.0, 120.0, 240.0])  # docs/MODEL.md section 3: 3 sectors per BS
         tips = bs_xy[:, None, :] + SECTOR_TICK_M * np.stack([np.cos(boresights), np.sin(boresights)], axis=-1)
         self.bs_sectors.set_segments([[p, t] for p, ts in zip(bs_xy, tips, strict=True) for t in ts])
         for label in self.bs_labels:
@@ -369,7 +369,7 @@ def render_episode(
 ) -> tuple[list[np.ndarray], dict[str, Any]]:
     """Fly one episode of env copy 0 with ``policy`` (``act(core, obs, mask) -> (actions, autopilot)``).
 
-    Returns the frames (the start, then one per slot, the final slot included) and the episode's SPEC.md
+    Returns the frames (the start, then one per slot, the final slot included) and the episode's docs/MODEL.md
     section 8 metrics.
     """
     from skylane.env.core import AerialHighwayCore
@@ -470,7 +470,7 @@ def render_command(
     out: Annotated[Path, typer.Option(help="output file: .gif, or .mp4 (needs ffmpeg)")] = Path(
         "episode.gif"
     ),
-    config: Annotated[Path | None, typer.Option(help="a skylane TOML config; default: SPEC.md's")] = None,
+    config: Annotated[Path | None, typer.Option(help="a skylane TOML config; default: skylane's")] = None,
     fps: Annotated[
         float, typer.Option(min=0.1, max=60.0, help="frames (slots) per second of the video")
     ] = 4.0,

@@ -1,4 +1,4 @@
-"""Per-UAV rewards, Eqs. 13-14 of the paper with SPEC.md section 6's normalisation (both in [0, 1])."""
+"""Per-UAV rewards, Eqs. 13-14 of the paper with docs/MODEL.md section 6's normalisation (both in [0, 1])."""
 
 from __future__ import annotations
 

@@ -79,7 +79,9 @@ def sweep_command(
     grid: Annotated[
         Path | None, typer.Option(help="a grid TOML file (\\[grid] and \\[config] tables)")
     ] = None,
-    config: Annotated[Path | None, typer.Option(help="base skylane config TOML (default: SPEC.md)")] = None,
+    config: Annotated[
+        Path | None, typer.Option(help="base skylane config TOML (default: skylane's defaults)")
+    ] = None,
     algo: Annotated[
         list[str] | None,
         typer.Option(
@@ -206,7 +208,7 @@ def reproduce_command(
     as_json: AsJson = False,
 ):
     """Re-run the paper's Fig. 3, 4 and 5 experiments, draw every panel and write OUT/REPORT.md, which says
-    claim by claim (SPEC.md section 9) whether it holds. Re-running the same command resumes it;
+    claim by claim (docs/MODEL.md section 9) whether it holds. Re-running the same command resumes it;
     --report-only looks at a run in progress."""
     from skylane.experiments.reproduce import FULL, QUICK, reproduce
 

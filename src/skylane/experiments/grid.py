@@ -7,7 +7,7 @@ version makes a new cell.
 
 Seeds: a cell with seed ``s`` trains with ``config.seed = s`` and is evaluated on episodes drawn from the root
 seed ``EVAL_SEED_OFFSET + s``, a root no training run uses, so the greedy policy is scored on episodes it
-never saw (SPEC.md section 9). Every algorithm with seed ``s`` is evaluated on the same episodes (common
+never saw (docs/MODEL.md section 9). Every algorithm with seed ``s`` is evaluated on the same episodes (common
 random numbers), which makes the comparison of two algorithms a paired one.
 """
 

@@ -1,4 +1,4 @@
-"""``DIR/REPORT.md``: the scenario, the budget and provenance, then one row per claim of the paper (SPEC.md
+"""``DIR/REPORT.md``: the scenario, the budget and provenance, then one row per claim of the paper (docs/MODEL.md
 section 9) with the paper's figure, skylane's measurement with its 95% bootstrap interval, and a verdict.
 
 The verdict rules are ``VERDICT_RULES`` (printed in every report).
@@ -180,7 +180,7 @@ def _slope_change(x: np.ndarray) -> Callable[..., np.ndarray]:
 
 
 def evaluate_claims(results: Results, n_bs_values: Sequence[int] = (5, 10, 15, 20, 25)) -> list[Claim]:
-    """The paper's claims (SPEC.md section 9), each measured on ``results`` and given a verdict."""
+    """The paper's claims (docs/MODEL.md section 9), each measured on ``results`` and given a verdict."""
     ev, late = results.eval_values, results.late_train_values
     claims: list[Claim] = []
 

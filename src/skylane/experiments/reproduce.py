@@ -1,4 +1,4 @@
-"""The paper's experiments (Figs. 3, 4 and 5; SPEC.md section 9) as cells and panels, and ``reproduce``.
+"""The paper's experiments (Figs. 3, 4 and 5; docs/MODEL.md section 9) as cells and panels, and ``reproduce``.
 
 - Fig. 3: 15 BSs, v in {10, 20} m/s, BDQN and BDDQN: training curves of (a) the transport return, (b) the
   communication return per episode, (c) BDDQN's HO rate.
@@ -65,7 +65,7 @@ class Budget:
     n_bs_values: tuple[int, ...] = PAPER_N_BS
 
 
-# The full budget is SPEC.md section 9's. The quick one is sized from measured cell times on 2 shared cores (a
+# The full budget is docs/MODEL.md section 9's. The quick one is sized from measured cell times on 2 shared cores (a
 # learned training episode costs about 0.4 s: 40 slots, one gradient step each) so that the whole
 # `reproduce --quick` (9 learned configurations and 3 SDB ones, 3 seeds each) ends within 10 minutes; it keeps
 # 3 seeds (the report's minimum for a verdict) and drops 10 and 20 BSs from Fig. 5 rather than seeds or

@@ -3,7 +3,7 @@
 Layout of ``DIR``::
 
     DIR/cells/<label>-<key>/cell.json     the cell: its identity (resolved config, budget, version) and label
-    DIR/cells/<label>-<key>/train.csv.gz  one row per training episode (SPEC.md section 8 metrics), gzipped
+    DIR/cells/<label>-<key>/train.csv.gz  one row per training episode (docs/MODEL.md section 8 metrics), gzipped
     DIR/cells/<label>-<key>/eval.csv.gz   one row per evaluation episode (older cells: plain .csv, read alike)
     DIR/cells/<label>-<key>/policy.pt     a learned cell's greedy policy (weights only, skylane.agents.save_policy)
     DIR/cells/<label>-<key>/result.json   written last: the cell is done (status, wall time, summary)

@@ -1,4 +1,4 @@
-"""BS antenna of 3GPP TR 38.901 Table 7.3-1 (the paper's Eqs. 1-5, signs corrected as in SPEC section 3).
+"""BS antenna of 3GPP TR 38.901 Table 7.3-1 (the paper's Eqs. 1-5, signs corrected as in docs/MODEL.md section 3).
 
 Each BS has 3 sectors (boresights 0, 120, 240 degrees from +x); each sector is a vertical uniform linear
 array of ``n_elements`` elements spaced lambda/2 with an electrical down-tilt. Angles are radians:

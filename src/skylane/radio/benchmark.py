@@ -1,4 +1,4 @@
-"""Throughput of the batched link budget (issue 2, section 4).
+"""Throughput of the batched link budget (links/s), against its NumPy reference.
 
 Used by ``benchmarks/bench_radio.py`` and ``skylane bench``.
 """

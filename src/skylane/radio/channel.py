@@ -1,7 +1,7 @@
 """Ground-to-air channel of 3GPP TR 36.777 Annex B: LoS probability, path loss, shadowing.
 
 All functions are vectorised NumPy in float64 and broadcast over any shape. Distances in metres,
-carrier frequency ``fc_ghz`` in GHz, heights above ground in metres, ``log`` is log10 (SPEC section 3).
+carrier frequency ``fc_ghz`` in GHz, heights above ground in metres, ``log`` is log10 (docs/MODEL.md section 3).
 
 Scenario names follow TR 36.777: ``"uma-av"`` (urban macro, the paper's), ``"umi-av"`` (urban micro),
 ``"rma-av"`` (rural macro). Aerial heights outside a scenario's range raise ``ValueError``: below
@@ -189,7 +189,7 @@ def mean_pathloss_db(
     """Mean path loss L = P L_LoS + (1 - P) L_NLoS in dB (paper Eq. 7; TR 36.777 Tables B-1, B-2).
 
     ``p_los`` defaults to Table B-1's probability; passing a drawn 0/1 LoS state instead gives the
-    path loss of that state (SPEC option ``los_mode = "random"``).
+    path loss of that state (the option ``los_mode = "random"``).
     """
     p = los_probability(scenario, d2d_m, h_uav_m) if p_los is None else np.asarray(p_los, dtype=np.float64)
     los = pathloss_los_db(scenario, d2d_m, h_uav_m, h_bs_m, fc_ghz)
@@ -207,7 +207,7 @@ def excess_pathloss_db(
     eta_nlos_db: float = 20.0,
     p_los: ArrayLike | None = None,
 ) -> NDArray[np.float64]:
-    """The "excess" path loss FSPL + eta_LoS P + eta_NLoS (1 - P) in dB (SPEC section 3, "excess" option).
+    """The "excess" path loss FSPL + eta_LoS P + eta_NLoS (1 - P) in dB (docs/MODEL.md section 3, "excess" option).
 
     The excess losses eta_LoS = 1 dB, eta_NLoS = 20 dB are the paper's numerical-section values; P is
     TR 36.777 Table B-1's P_LoS of ``scenario``, or a drawn 0/1 LoS state passed as ``p_los``.
@@ -244,7 +244,7 @@ def shadowing_sigma_db(scenario: str, h_uav_m: ArrayLike, los_weight: ArrayLike)
 
     With a drawn state (w = 0 or 1) this is the TR's sigma of that state. With the mean model (w = P_LoS)
     it is the standard deviation of the shadow term of a link that is LoS with probability P, so the
-    spread matches the LoS/NLoS mixture it stands for (skylane's choice; SPEC leaves it open).
+    spread matches the LoS/NLoS mixture it stands for (skylane's choice; TR 36.777 leaves it open).
     """
     sig = shadowing_sigmas_db(scenario, h_uav_m)
     w = np.asarray(los_weight, dtype=np.float64)

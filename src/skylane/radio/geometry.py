@@ -23,7 +23,7 @@ class LinkGeometry(NamedTuple):
 
 
 def distance_3d_m(d2d_m: ArrayLike, h_uav_m: ArrayLike, h_bs_m: ArrayLike) -> NDArray[np.float64]:
-    """d3D = sqrt(d2D^2 + (h_uav - h_bs)^2) (SPEC section 3), floored at ``D3D_MIN_M``."""
+    """d3D = sqrt(d2D^2 + (h_uav - h_bs)^2) (docs/MODEL.md section 3), floored at ``D3D_MIN_M``."""
     d2d = np.asarray(d2d_m, dtype=np.float64)
     dh = np.asarray(h_uav_m, dtype=np.float64) - np.asarray(h_bs_m, dtype=np.float64)
     return np.maximum(np.sqrt(d2d * d2d + dh * dh), D3D_MIN_M)

@@ -51,7 +51,7 @@ LOS_MODES: tuple[str, ...] = ("mean", "random")
 
 @dataclass(frozen=True)
 class RadioParams:
-    """Radio parameters of the link budget (SPEC sections 3-4); degrees only in ``tilt_deg``."""
+    """Radio parameters of the link budget (docs/MODEL.md sections 3-4); degrees only in ``tilt_deg``."""
 
     scenario: str = "uma-av"  # 3GPP TR 36.777 scenario, one of SCENARIOS
     fc_ghz: float = 2.1  # carrier frequency
@@ -94,7 +94,7 @@ class RadioParams:
 
 
 def noise_power_dbm(bandwidth_hz: float, noise_figure_db: float = 9.0) -> float:
-    """Thermal noise -174 dBm/Hz + 10 log W + noise figure (SPEC section 4 SINR option), in dBm."""
+    """Thermal noise -174 dBm/Hz + 10 log W + noise figure (docs/MODEL.md section 4 SINR option), in dBm."""
     return THERMAL_NOISE_DBM_PER_HZ + 10.0 * math.log10(bandwidth_hz) + noise_figure_db
 
 
@@ -133,7 +133,7 @@ def rate_bps(sir_db: ArrayLike, bandwidth_hz: float) -> NDArray[np.float64]:
 
 
 def normalised_rate(sir_db: ArrayLike, sir_ref_db: float = 5.0) -> NDArray[np.float64]:
-    """R~ = min(1, log2(1 + SIR) / log2(1 + SIR_ref)), the rate scaled for rewards (SPEC section 4)."""
+    """R~ = min(1, log2(1 + SIR) / log2(1 + SIR_ref)), the rate scaled for rewards (docs/MODEL.md section 4)."""
     spectral = np.log2(1.0 + 10.0 ** (np.asarray(sir_db, dtype=np.float64) / 10.0))
     return np.minimum(1.0, spectral / math.log2(1.0 + 10.0 ** (sir_ref_db / 10.0)))
 

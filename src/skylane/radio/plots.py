@@ -23,7 +23,7 @@ from skylane.radio.channel import (
 )
 from skylane.radio.link import RadioParams, link_budget
 
-# SPEC section 2 geometry, used by the SIR map.
+# docs/MODEL.md section 2 geometry, used by the SIR map.
 AREA_M = (2000.0, 1000.0)
 N_BS = 15
 LANE_CENTRES_Y_M = tuple(500.0 + (k - 2) * 4.0 for k in range(5))
@@ -150,7 +150,7 @@ def _plot_antenna(plt, path: Path, params: RadioParams) -> Path:
 
 
 def random_bs_layout(seed: int, n_bs: int = N_BS) -> np.ndarray:
-    """BS positions [n_bs, 2] uniform over the SPEC area, drawn with ``numpy.random.default_rng(seed)``."""
+    """BS positions [n_bs, 2] uniform over the default area, drawn with ``numpy.random.default_rng(seed)``."""
     return np.random.default_rng(seed).uniform((0.0, 0.0), AREA_M, size=(n_bs, 2))
 
 

@@ -1,4 +1,4 @@
-"""skylane's aerial highway traffic: a vectorised, numba-compiled port of highway-env 1.12 (SPEC section 5).
+"""skylane's aerial highway traffic: a vectorised, numba-compiled port of highway-env 1.12 (docs/MODEL.md section 5).
 
 Kinematic bicycle model (``kinematics``), speed / lane-keeping controllers (``controllers``), IDM (``idm``),
 MOBIL (``mobil``), swept rotated-rectangle collisions (``collisions``) and highway-env's discrete meta-actions

@@ -23,7 +23,7 @@ def _scenario(
     seed: int,
     actions: str,
 ) -> tuple[TrafficState, list[dict[str, np.ndarray]], np.ndarray]:
-    """Spawned state (SPEC defaults: x in [300, 500] m, 10 m/s) and the per-slot meta-actions of every env."""
+    """Spawned state (the defaults: x in [300, 500] m, 10 m/s) and the per-slot meta-actions of every env."""
     n_vehicles = n_controlled + n_background
     state = TrafficState.empty(n_envs, n_vehicles)
     seeds = np.random.SeedSequence(seed).spawn(n_envs + 1)
@@ -104,7 +104,7 @@ def measure_traffic(
 ) -> dict[str, float]:
     """Vehicle-substeps per second of :func:`step_slot` (with :func:`apply_meta_actions`), single-threaded.
 
-    The scenario is SPEC section 2's start (``spawn_env`` defaults) with ``n_controlled`` UAVs taking
+    The scenario is docs/MODEL.md section 2's start (``spawn_env`` defaults) with ``n_controlled`` UAVs taking
     uniformly random meta-actions (``actions="random"``) or IDLE, and ``n_background`` IDM/MOBIL UAVs.
     Compilation is excluded (one warm-up slot). Rates are given per wall-clock second and per second of
     this process's CPU time (the fair figure on a shared machine). Also reports the slot rate of a single

@@ -1,4 +1,4 @@
-"""Low-level speed and lane-keeping controllers (highway-env 1.12 ``ControlledVehicle``; SPEC section 5)."""
+"""Low-level speed and lane-keeping controllers (highway-env 1.12 ``ControlledVehicle``; docs/MODEL.md section 5)."""
 
 from __future__ import annotations
 

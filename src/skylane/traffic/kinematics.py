@@ -114,7 +114,7 @@ def bicycle_step(
     p: np.ndarray,
     lanes_count: int,
 ) -> None:
-    """Propagate one vehicle by dt with the kinematic bicycle model (SPEC 5; ``Vehicle.step``).
+    """Propagate one vehicle by dt with the kinematic bicycle model (docs/MODEL.md section 5.1; ``Vehicle.step``).
 
     beta = atan(tan(delta) / 2); position += v [cos(psi + beta), sin(psi + beta)] dt;
     psi += v sin(beta) / (L / 2) dt; v += a dt. cos(psi + beta) and sin(psi + beta) are expanded with the

@@ -1,4 +1,4 @@
-"""Parameters of the aerial highway traffic engine (highway-env 1.12 constants, SPEC section 5)."""
+"""Parameters of the aerial highway traffic engine (highway-env 1.12 constants, docs/MODEL.md section 5)."""
 
 from __future__ import annotations
 
@@ -59,7 +59,7 @@ class TrafficParams:
     lane_width: float = 4.0
     """Lane width [m] (highway-env's ``StraightLane.DEFAULT_WIDTH``)."""
     lane0_y: float = 492.0
-    """Lateral position of lane 0's centre [m]; lane k's centre is ``lane0_y + k * lane_width`` (SPEC 2)."""
+    """Lateral position of lane 0's centre [m]; lane k's centre is ``lane0_y + k * lane_width`` (docs/MODEL.md section 2)."""
     altitude_m: float = 100.0
     """Altitude of every lane [m] when ``lane_altitudes_m`` is None."""
     lane_altitudes_m: tuple[float, ...] | None = None

@@ -351,7 +351,7 @@ def _first_overlap(
 
 
 def altitude_m(state: TrafficState, params: TrafficParams) -> np.ndarray:
-    """Altitude z [m] of every vehicle, [n_envs, n_vehicles] (SPEC section 2).
+    """Altitude z [m] of every vehicle, [n_envs, n_vehicles] (docs/MODEL.md section 2).
 
     ``params.altitude_m`` everywhere, or with ``lane_altitudes_m`` the lane altitudes interpolated linearly in
     the lateral position between lane centres (clamped beyond the outer lanes), so the altitude follows the
