@@ -143,7 +143,9 @@ def test_cap_never_lets_a_uav_exceed_v():
 
 
 def test_cap_caps_the_vmax_rule_at_v():
-    with pytest.raises(ConfigError, match=r"uavs\.target_speed.*one of target_speeds"):  # v must be a set-point
+    with pytest.raises(
+        ConfigError, match=r"uavs\.target_speed.*one of target_speeds"
+    ):  # v must be a set-point
         _cfg(**{"uavs.target_speed_mode": "cap", "uavs.target_speed": 12.0})
     capped = _cfg(**{"uavs.target_speed_mode": "cap"})
     assert capped.uavs.top_speed == 10.0 and SkylaneConfig().uavs.top_speed == 20.0
