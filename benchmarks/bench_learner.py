@@ -15,7 +15,7 @@ import tempfile
 os.environ.setdefault("NUMBA_NUM_THREADS", "1")  # before numba is imported: single-threaded figures
 os.environ.setdefault("OMP_NUM_THREADS", "1")
 
-from skylane.agents.benchmark import measure_learner
+from skylane.bench.learner import measure_learner
 
 
 def run(quick: bool = False) -> dict[str, float]:

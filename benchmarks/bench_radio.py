@@ -10,7 +10,7 @@ import sys
 
 os.environ.setdefault("NUMBA_NUM_THREADS", "1")  # before numba is imported: single-threaded figures
 
-from skylane.radio.benchmark import measure_radio
+from skylane.bench.radio import measure_radio
 
 
 def run(quick: bool = False) -> dict[str, float]:

@@ -15,7 +15,7 @@ os.environ.setdefault("NUMBA_NUM_THREADS", "1")
 
 import argparse
 
-from skylane.traffic.benchmark import measure_traffic
+from skylane.bench.traffic import measure_traffic
 
 
 def main() -> None:

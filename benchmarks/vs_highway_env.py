@@ -51,7 +51,7 @@ def main() -> None:
     import torch
 
     torch.set_num_threads(1)
-    from skylane.env.benchmark import measure_batched, measure_single
+    from skylane.bench.env import measure_batched, measure_single
 
     hw = measure_highway_env(args.slots)
     single = measure_single(slots=4000)["single_agent_steps_per_s"]

@@ -14,8 +14,8 @@ import typer
 from typer.testing import CliRunner
 
 from skylane.agents import CheckpointError, evaluate, evaluation_seed, load_policy, train
-from skylane.agents.commands import evaluate_command, train_command
 from skylane.baselines import make_policy
+from skylane.cli.agents import evaluate_command, train_command
 from skylane.config import SkylaneConfig, save_config, with_overrides
 
 # the package's `evaluate` is the function; the module (and its EVAL_BATCH) is this

@@ -171,8 +171,8 @@ def test_vmax_flies_the_autopilot_at_v_max(rule):
 
 
 def test_the_names_agree_across_layers():
-    from skylane.agents.commands import Baseline, Transport
     from skylane.baselines import TRANSPORTS
+    from skylane.cli.agents import Baseline, Transport
     from skylane.experiments import grid
 
     assert tuple(b.value for b in Baseline) == POLICIES == grid.BASELINES

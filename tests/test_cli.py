@@ -43,10 +43,10 @@ def test_every_command_is_registered():
 
 @pytest.mark.slow
 def test_help_imports_no_heavy_library():
-    # `skylane --help` builds every command; matplotlib, torch and Ray load only when a command runs
+    # `skylane --help` builds every command; matplotlib, torch, numba and Ray load only when a command runs
     code = (
         "import sys, typer.main; from skylane.cli import app; typer.main.get_command(app); "
-        "print(sorted(m for m in ('matplotlib', 'torch', 'ray') if m in sys.modules))"
+        "print(sorted(m for m in ('matplotlib', 'torch', 'numba', 'ray') if m in sys.modules))"
     )
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True).stdout
     assert out.strip() == "[]"

@@ -12,8 +12,8 @@ import typer
 from typer.testing import CliRunner
 
 from experiments_fakes import fake_run, real_or_fail
+from skylane.cli.experiments import reproduce_command, sweep_command
 from skylane.config import SkylaneConfig, with_overrides
-from skylane.experiments.commands import reproduce_command, sweep_command
 from skylane.experiments.executors import InlineExecutor, LocalExecutor
 from skylane.experiments.grid import GridSpec
 from skylane.experiments.reproduce import FULL, QUICK, Budget, reproduce, reproduce_cells

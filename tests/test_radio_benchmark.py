@@ -2,7 +2,7 @@
 
 import math
 
-from skylane.radio.benchmark import measure_radio
+from skylane.bench.radio import measure_radio
 
 
 def test_measure_radio_reports_links_per_second():

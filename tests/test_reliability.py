@@ -18,7 +18,7 @@ from typer.testing import CliRunner
 from experiments_fakes import fake_run
 from skylane.agents import train
 from skylane.agents.checkpoint import CheckpointError
-from skylane.agents.commands import train_command
+from skylane.cli.agents import train_command
 from skylane.config import ConfigError, SkylaneConfig, atomic_write_text, load_config, with_overrides
 from skylane.experiments.executors import InlineExecutor, make_executor
 from skylane.experiments.grid import GridSpec, load_grid

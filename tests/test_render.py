@@ -9,16 +9,11 @@ import typer
 from typer.testing import CliRunner
 
 import skylane
+from skylane.cli.render import render_command
 from skylane.config import SkylaneConfig, save_config, with_overrides
 from skylane.env.core import AerialHighwayCore
 from skylane.env.gym import AerialHighwayEnv, AerialHighwayVectorEnv
-from skylane.env.render import (
-    AREA_GLYPH_SCALE,
-    AerialHighwayRenderer,
-    render_command,
-    uav_outline,
-    write_video,
-)
+from skylane.env.render import AREA_GLYPH_SCALE, AerialHighwayRenderer, uav_outline, write_video
 
 SHORT = with_overrides(SkylaneConfig(), {"episode.duration": 3})
 

@@ -10,7 +10,7 @@ import typer
 from typer.testing import CliRunner
 
 from experiments_fakes import fake_run
-from skylane.experiments.commands import reproduce_command, study_ablations_command
+from skylane.cli.experiments import reproduce_command, study_ablations_command
 from skylane.experiments.executors import InlineExecutor
 from skylane.experiments.reproduce import Budget, reproduce_cells
 from skylane.experiments.study import (

@@ -28,8 +28,8 @@ from skylane.traffic.collisions import are_polygons_intersecting, vehicle_polygo
 from skylane.traffic.controllers import steering_control
 from skylane.traffic.idm import desired_gap, free_road_acceleration, idm_acceleration, neighbour_vehicles
 from skylane.traffic.kinematics import wrap_to_pi
-from skylane.traffic.meta_actions import speed_to_index
 from skylane.traffic.spawn import spawn_envs
+from skylane.traffic.speeds import speed_to_index
 
 P = TrafficParams()  # lane k centre at y = 492 + 4 k, target speeds 5, 10, 15, 20
 

@@ -11,7 +11,7 @@ checkpoints and evaluation.
 import importlib
 from typing import Any
 
-# Resolved on first use (PEP 562), so the CLI's `--help` and `import skylane.agents.commands` don't pay for torch.
+# Resolved on first use (PEP 562), so that `import skylane.agents` (and `skylane --help`) does not pay for torch.
 _EXPORTS = {
     "CheckpointError": "skylane.agents.checkpoint",
     "EvalResult": "skylane.agents.evaluation",

@@ -4,7 +4,7 @@
 - ``skylane.env.parallel.AerialHighwayParallelEnv``: PettingZoo ParallelEnv (``skylane.parallel_env()``);
 - ``skylane.env.gym.AerialHighwayEnv`` / ``AerialHighwayVectorEnv``: Gymnasium single-agent (centralised) and
   native batched views (``gymnasium.make("skylane/AerialHighway-v0")``, ``gymnasium.make_vec``);
-- ``skylane.env.render``: the paper's Fig. 1 top view and the ``skylane render`` command.
+- ``skylane.env.render``: the paper's Fig. 1 top view and episode videos (for the ``skylane render`` command).
 
 The views are imported on first use, so ``import skylane.env`` does not pull in PettingZoo, Gymnasium or
 matplotlib.

@@ -18,7 +18,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from skylane.experiments.results import BOUND_PROXY, Results, SeedValues
-from skylane.experiments.stats import Interval
+from skylane.experiments.stats import Interval, derived_interval
 
 __all__ = ["Feasibility", "feasibility"]
 
@@ -36,8 +36,6 @@ class Feasibility:
 
 
 def _ci(fn: Callable[..., np.ndarray], groups: Sequence[SeedValues]) -> Interval:
-    from skylane.experiments.report import derived_interval
-
     return derived_interval(fn, groups)
 
 

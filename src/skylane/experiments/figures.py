@@ -21,7 +21,7 @@ from pathlib import Path
 
 import numpy as np
 
-from skylane.experiments.reproduce import Experiment, Panel
+from skylane.experiments.panels import Experiment, Panel
 from skylane.experiments.results import BOUND_METRICS, Results
 from skylane.experiments.stats import bootstrap_band, bootstrap_ci, moving_average
 

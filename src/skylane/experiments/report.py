@@ -14,8 +14,8 @@ from typing import Any
 import numpy as np
 
 from skylane.config import atomic_write_text
-from skylane.experiments.results import BOUND_METRICS, BOUND_PROXY, Results, SeedValues
-from skylane.experiments.stats import Interval, aggregate, bootstrap_replicates, percentile_interval
+from skylane.experiments.results import BOUND_METRICS, BOUND_PROXY, Results
+from skylane.experiments.stats import Interval, derived_interval
 
 __all__ = [
     "FAILS",
@@ -36,7 +36,6 @@ __all__ = [
 HOLDS, FAILS, INCONCLUSIVE = "holds", "does not hold", "inconclusive at this budget"
 MIN_SEEDS = 3
 FLAT_BAND = 0.05  # "stays the same": within +-5% relative change over the BS range
-STATISTIC = "iqm"
 
 VERDICT_RULES = """\
 Every quantity is a function of across-seed aggregates (the interquartile mean, IQM, of per-seed values; the
@@ -113,22 +112,6 @@ def combine(verdicts: Sequence[str]) -> str:
     if any(v == FAILS for v in verdicts):
         return FAILS
     return INCONCLUSIVE
-
-
-def derived_interval(fn: Callable[..., np.ndarray], groups: Sequence[SeedValues], seed: int = 0) -> Interval:
-    """``fn`` of the groups' across-seed IQMs, with the percentile interval of ``fn`` over bootstrap
-    replicates.
-
-    The same bootstrap seed for every group: groups with the same seeds are resampled seed for seed (paired).
-    """
-    n = min((len(g.values) for g in groups), default=0)
-    if n == 0:
-        return Interval(np.nan, np.nan, np.nan, 0)
-    with np.errstate(divide="ignore", invalid="ignore"):
-        point = float(fn(*(aggregate(g.values, STATISTIC) for g in groups)))
-        reps = fn(*(bootstrap_replicates(g.values, STATISTIC, seed=seed) for g in groups))
-    lo, hi = percentile_interval(np.where(np.isfinite(reps), reps, np.nan))
-    return Interval(point, float(lo), float(hi), n)
 
 
 @dataclass(frozen=True)

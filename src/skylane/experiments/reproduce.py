@@ -32,6 +32,17 @@ import skylane
 from skylane.config import SkylaneConfig
 from skylane.experiments.executors import Executor
 from skylane.experiments.grid import Cell, unique_cells
+from skylane.experiments.panels import (
+    COMM,
+    HO,
+    NAMES,
+    OPTIMALITY,
+    TRANSPORT,
+    YLABEL,
+    Experiment,
+    Panel,
+    Series,
+)
 from skylane.experiments.runner import RunCell, train_and_evaluate
 from skylane.experiments.store import ResultStore, write_json
 from skylane.experiments.sweep import SweepReport, run_sweep
@@ -73,53 +84,6 @@ class Budget:
 FULL = Budget("full", episodes=2000, seeds=5, eval_episodes=64, smooth_window=50)
 QUICK = Budget("quick", episodes=60, seeds=3, eval_episodes=32, smooth_window=10, n_bs_values=(5, 15, 25))
 BUDGETS = {"quick": QUICK, "full": FULL}
-
-
-@dataclass(frozen=True)
-class Series:
-    """One line or bar group of a panel: an algorithm at a speed and BS count (``n_bs = 0``: the panel's
-    axis)."""
-
-    label: str
-    algo: str
-    target_speed: float
-    n_bs: int = 15
-
-
-@dataclass(frozen=True)
-class Panel:
-    """One figure panel. ``kind``: "curve" (training curves), "bars" (one bar per series, evaluation) or
-    "by_n_bs" (grouped bars over the budget's BS counts, evaluation)."""
-
-    name: str
-    title: str
-    kind: str
-    metric: str
-    ylabel: str
-    series: tuple[Series, ...]
-    hline: float | None = None
-    hline_label: str = "the paper's bound"
-    floor_metric: str | None = None  # "by_n_bs": each bar's floor (e.g. min_ho_rate), drawn as a tick
-
-
-@dataclass(frozen=True)
-class Experiment:
-    name: str
-    caption: str
-    algos: tuple[str, ...]
-    target_speeds: tuple[float, ...]
-    n_bs: tuple[int, ...]
-    panels: tuple[Panel, ...]
-
-
-TRANSPORT, COMM, HO, OPTIMALITY = "transport_return", "comm_return", "ho_rate", "comm_optimality"
-YLABEL = {
-    TRANSPORT: "transport return per UAV (sum of r_tran)",
-    COMM: "communication return per UAV (sum of r_tele)",
-    HO: "HO rate (handovers per UAV per slot)",
-    OPTIMALITY: "comm return / oracle's (same trajectories)",
-}
-NAMES = {"bdqn": "BDQN", "bddqn": "BDDQN", "ddqn": "DDQN", "sdb": "SDB", "a3": "A3", "a3@vmax": "A3@vmax"}
 
 
 def experiments(budget: Budget) -> list[Experiment]:

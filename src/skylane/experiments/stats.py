@@ -17,10 +17,14 @@ seeds); the verdict rules of the report therefore also demand a minimum number o
 
 from __future__ import annotations
 
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 import numpy as np
+
+if TYPE_CHECKING:
+    from skylane.experiments.results import SeedValues
 
 __all__ = [
     "Interval",
@@ -28,6 +32,7 @@ __all__ = [
     "bootstrap_band",
     "bootstrap_ci",
     "bootstrap_replicates",
+    "derived_interval",
     "iqm",
     "moving_average",
     "percentile_interval",
@@ -36,6 +41,9 @@ __all__ = [
 LEVEL = 0.95
 N_BOOT = 4000
 _CHUNK_ELEMENTS = 4_000_000  # resampled values held at once (32 MB of float64)
+STATISTIC = (
+    "iqm"  # the across-seed statistic of the claims (skylane.experiments.report) and their feasibility
+)
 
 
 def iqm(x: np.ndarray, axis: int = -1) -> np.ndarray:
@@ -121,6 +129,22 @@ def bootstrap_band(
     point = aggregate(x, statistic, axis=0)
     lo, hi = percentile_interval(bootstrap_replicates(x.T, statistic, n_boot, seed), level)
     return point, lo, hi
+
+
+def derived_interval(fn: Callable[..., np.ndarray], groups: Sequence[SeedValues], seed: int = 0) -> Interval:
+    """``fn`` of the groups' across-seed IQMs, with the percentile interval of ``fn`` over bootstrap
+    replicates.
+
+    The same bootstrap seed for every group: groups with the same seeds are resampled seed for seed (paired).
+    """
+    n = min((len(g.values) for g in groups), default=0)
+    if n == 0:
+        return Interval(np.nan, np.nan, np.nan, 0)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        point = float(fn(*(aggregate(g.values, STATISTIC) for g in groups)))
+        reps = fn(*(bootstrap_replicates(g.values, STATISTIC, seed=seed) for g in groups))
+    lo, hi = percentile_interval(np.where(np.isfinite(reps), reps, np.nan))
+    return Interval(point, float(lo), float(hi), n)
 
 
 def moving_average(x: np.ndarray, window: int, axis: int = -1) -> np.ndarray:

@@ -2,7 +2,8 @@
 
 Kinematic bicycle model (``kinematics``), speed / lane-keeping controllers (``controllers``), IDM (``idm``),
 MOBIL (``mobil``), swept rotated-rectangle collisions (``collisions``) and highway-env's discrete meta-actions
-(``meta_actions``), stepped for [n_envs, n_vehicles] at once by one numba call per slot (``engine``).
+(``meta_actions``, on the speed grid of ``speeds``), stepped for [n_envs, n_vehicles] at once by one numba call per
+slot (``engine``).
 
 Typical use (one environment copy ``e`` of a batch)::
 

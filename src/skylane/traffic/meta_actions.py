@@ -20,6 +20,7 @@ from .layout import (
     I_TARGET_LANE,
 )
 from .params import TrafficParams
+from .speeds import speed_to_index
 
 if TYPE_CHECKING:
     from .state import TrafficState
@@ -37,17 +38,6 @@ ACTION_NAMES = {
     FASTER: "FASTER",
     SLOWER: "SLOWER",
 }
-
-
-@kernel
-def speed_to_index(speed: float, target_speeds: np.ndarray) -> int:
-    """Index of the set-point nearest to ``speed`` on the evenly spaced grid (``MDPVehicle.speed_to_index``).
-
-    Rounds half to even, as numpy's ``round``.
-    """
-    n = target_speeds.size
-    x = (speed - target_speeds[0]) / (target_speeds[n - 1] - target_speeds[0])
-    return int(min(max(np.rint(x * (n - 1)), 0.0), n - 1.0))
 
 
 @kernel

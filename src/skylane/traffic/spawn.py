@@ -7,8 +7,8 @@ from collections.abc import Sequence
 
 import numpy as np
 
-from .meta_actions import speed_to_index
 from .params import TrafficParams
+from .speeds import speed_to_index
 
 
 def _near_split(total: int, bins: int) -> list[int]:

@@ -36,8 +36,8 @@ from .layout import (
     N_FLOAT,
     N_INT,
 )
-from .meta_actions import speed_to_index
 from .params import TrafficParams
+from .speeds import speed_to_index
 
 
 def _row(kind: str, index: int, doc: str) -> property:

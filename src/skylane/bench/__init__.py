@@ -1,4 +1,9 @@
-"""``skylane bench``: every speed figure of skylane in one run, single-threaded."""
+"""``skylane bench``: every speed figure of skylane in one run, single-threaded.
+
+Each part is measured by its own module: :mod:`.radio` (the link budget), :mod:`.traffic` (the traffic engine),
+:mod:`.env` (the env core and its PettingZoo view), :mod:`.learner` (gradient steps) and :mod:`.oracle` (the
+bounds' share of an evaluation); ``benchmarks/*.py`` run them alone. Nothing heavy is imported here.
+"""
 
 from __future__ import annotations
 
@@ -32,10 +37,11 @@ def run_all(quick: bool = False, progress: bool = True) -> dict[str, Any]:
     the oracle's share of an evaluation."""
     from rich.console import Console
 
-    from skylane.agents.benchmark import measure_learner, measure_oracle
-    from skylane.env.benchmark import measure_batched, measure_memory, measure_single
-    from skylane.radio.benchmark import measure_radio
-    from skylane.traffic.benchmark import measure_traffic
+    from skylane.bench.env import measure_batched, measure_memory, measure_single
+    from skylane.bench.learner import measure_learner
+    from skylane.bench.oracle import measure_oracle
+    from skylane.bench.radio import measure_radio
+    from skylane.bench.traffic import measure_traffic
 
     console = Console(stderr=True, quiet=not progress)
     steps = [

@@ -8,10 +8,11 @@ from __future__ import annotations
 import json
 from enum import Enum
 from pathlib import Path
-from typing import Annotated, Any
+from typing import Annotated
 
 import typer
 
+from skylane.cli.common import _fail, load_scenario
 from skylane.registry import LEARNERS, POLICIES, TRANSPORTS
 
 __all__ = ["evaluate_command", "train_command"]
@@ -27,23 +28,6 @@ class Device(str, Enum):
     auto = "auto"
     cpu = "cpu"
     cuda = "cuda"
-
-
-def _fail(message: str, code: int = 2) -> None:
-    """Print ``message`` and exit: 2 for a usage error (a bad option or config), 1 for a runtime one."""
-    typer.secho(message, fg=typer.colors.RED, err=True)
-    raise typer.Exit(code)
-
-
-def _scenario(config_file: Path | None, overrides: dict[str, Any]) -> Any:
-    """The config of ``config_file`` (or the defaults) with the options the user gave."""
-    from skylane.config import ConfigError, SkylaneConfig, load_config, with_overrides
-
-    try:
-        base = load_config(config_file) if config_file else SkylaneConfig()
-        return with_overrides(base, {k: v for k, v in overrides.items() if v is not None})
-    except (ConfigError, OSError) as err:
-        _fail(str(err))
 
 
 def train_command(
@@ -65,7 +49,7 @@ def train_command(
     from skylane.agents.checkpoint import CheckpointError
     from skylane.agents.training import DeviceError, train
 
-    cfg = _scenario(
+    cfg = load_scenario(
         config,
         {
             "agent.algo": algo.value if algo else None,
@@ -142,12 +126,12 @@ def evaluate_command(
 
             cfg = with_overrides(agent.config, {k: v for k, v in overrides.items() if v is not None})
         else:
-            cfg = _scenario(config, overrides)
+            cfg = load_scenario(config, overrides)
         name = f"{agent.config.agent.algo} ({checkpoint})"
     else:
         from skylane.baselines import make_policy
 
-        cfg = _scenario(config, overrides)
+        cfg = load_scenario(config, overrides)
         agent = make_policy(policy.value, cfg, seed=seed, transport=transport.value if transport else None)
         name = policy.value if transport is None else f"{policy.value}@{transport.value}"
     try:

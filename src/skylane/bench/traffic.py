@@ -6,12 +6,12 @@ import time
 
 import numpy as np
 
-from .engine import step_slot
-from .hwenv import build_road, highway_env_available
-from .meta_actions import apply_meta_actions
-from .params import TrafficParams
-from .spawn import spawn_env
-from .state import TrafficState
+from skylane.traffic.engine import step_slot
+from skylane.traffic.hwenv import build_road, highway_env_available
+from skylane.traffic.meta_actions import apply_meta_actions
+from skylane.traffic.params import TrafficParams
+from skylane.traffic.spawn import spawn_env
+from skylane.traffic.state import TrafficState
 
 
 def _scenario(
@@ -57,7 +57,7 @@ def _time_highway_env(
     params: TrafficParams, spawned: list[dict[str, np.ndarray]], meta: np.ndarray
 ) -> tuple[float, float]:
     """(wall-clock, process CPU) seconds of highway-env's ``Road.act`` / ``Road.step`` on the same scenario."""
-    from .hwenv import ACTION_NAMES
+    from skylane.traffic.hwenv import ACTION_NAMES
 
     wall = cpu = 0.0
     dt = params.dt

@@ -1,5 +1,5 @@
-"""The ``skylane sweep`` and ``skylane reproduce`` commands (typer). Heavy modules are imported inside the
-functions, so that ``skylane --help`` stays fast."""
+"""The ``skylane sweep``, ``skylane reproduce`` and ``skylane study ablations`` commands (typer; registered by
+skylane.cli). Heavy modules are imported inside the functions, so that ``skylane --help`` stays fast."""
 
 from __future__ import annotations
 
@@ -14,6 +14,8 @@ from pathlib import Path
 from typing import Annotated
 
 import typer
+
+from skylane.cli.common import _fail, load_scenario
 
 __all__ = ["reproduce_command", "study_ablations_command", "sweep_command"]
 
@@ -39,11 +41,6 @@ Workers = Annotated[
     int | None,
     typer.Option(help="parallel cells (default: one per core; 0 = in this process, local only)"),
 ]
-
-
-def _fail(message: str, code: int = 2) -> None:
-    typer.secho(message, fg=typer.colors.RED, err=True)
-    raise typer.Exit(code)
 
 
 @contextmanager
@@ -110,7 +107,7 @@ def sweep_command(
     CLI flags override the grid file's values. Finished cells are skipped; a failing cell is recorded with its
     traceback and the others go on. Results: OUT/cells/*, OUT/train_episodes.csv, OUT/eval_episodes.csv.
     """
-    from skylane.config import ConfigError, load_config
+    from skylane.config import ConfigError
     from skylane.experiments.grid import GridSpec, load_grid, seeds_from
     from skylane.experiments.store import ResultStore
     from skylane.experiments.sweep import run_sweep
@@ -118,7 +115,7 @@ def sweep_command(
     try:
         spec = load_grid(grid) if grid else GridSpec()
         if config:
-            spec = spec.replace(base=load_config(config))
+            spec = spec.replace(base=load_scenario(config, {}))
         spec = spec.replace(
             algos=algo or None,
             target_speeds=speed or None,

@@ -1,0 +1,44 @@
+"""The ``skylane`` command line (typer): every command of skylane, above the packages it drives.
+
+Each command lives in the module of its subject (``config``, ``plot``, ``bench``, ``agents``: train and evaluate,
+``render``, ``experiments``: sweep, reproduce and study ablations); they share :mod:`.common` (one way to fail, one
+way to load a scenario). Heavy modules are imported inside each command, so ``--help`` is instant.
+"""
+
+from __future__ import annotations
+
+import typer
+
+from skylane.cli.agents import evaluate_command, train_command
+from skylane.cli.bench import bench_command
+from skylane.cli.config import config_show, config_validate
+from skylane.cli.experiments import reproduce_command, study_ablations_command, sweep_command
+from skylane.cli.plot import plot_radio
+from skylane.cli.render import render_command
+
+__all__ = ["app", "main"]
+
+app = typer.Typer(no_args_is_help=True, add_completion=False, help="skylane: UAVs on an aerial highway.")
+config_app = typer.Typer(no_args_is_help=True, help="Show or validate a skylane config (TOML).")
+plot_app = typer.Typer(no_args_is_help=True, help="Figures of the models.")
+study_app = typer.Typer(
+    no_args_is_help=True, help="Studies beyond the paper (the design choices it leaves open)."
+)
+app.add_typer(config_app, name="config")
+app.add_typer(plot_app, name="plot")
+app.add_typer(study_app, name="study")
+
+config_app.command("show")(config_show)
+config_app.command("validate")(config_validate)
+plot_app.command("radio")(plot_radio)
+app.command("bench")(bench_command)
+app.command("train")(train_command)
+app.command("evaluate")(evaluate_command)
+app.command("render")(render_command)
+app.command("sweep")(sweep_command)
+app.command("reproduce")(reproduce_command)
+study_app.command("ablations")(study_ablations_command)
+
+
+def main() -> None:
+    app(prog_name="skylane")
