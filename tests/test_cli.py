@@ -67,3 +67,11 @@ def test_bench_quick_reports_every_figure():
         assert figures[key] > 0
     # a difference of two timings: a --quick run only shows it is measured (its sign is noise at 8 episodes)
     assert math.isfinite(figures["oracle_eval_fraction"]) and figures["eval_64_episodes_s"] > 0
+
+
+def test_help_texts_keep_their_brackets_and_list_their_choices():
+    text = runner.invoke(app, ["sweep", "--help"], env={"COLUMNS": "200"}).output
+    assert "[grid] and [config] tables" in text  # not eaten as Rich markup
+    assert "local|ray" in text.replace(" ", "") and "csv|parquet" in text.replace(" ", "")
+    text = runner.invoke(app, ["render", "--help"], env={"COLUMNS": "200"}).output
+    assert "sticky" in text and "vmax" in text
