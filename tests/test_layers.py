@@ -18,7 +18,18 @@ import skylane
 
 ROOT = Path(skylane.__file__).resolve().parent
 
-MODEL = ("radio", "traffic", "association", "env", "agents", "baselines", "config", "registry", "oracle")
+MODEL = (
+    "radio",
+    "traffic",
+    "association",
+    "env",
+    "agents",
+    "baselines",
+    "config",
+    "registry",
+    "oracle",
+    "validation",
+)
 ABOVE_MODELS = ("skylane.cli", "skylane.bench", "skylane.experiments")
 SIMULATOR = ("skylane.env", "skylane.agents", "skylane.baselines")
 
@@ -149,6 +160,15 @@ def test_radio_traffic_association_import_no_env_agents_or_baselines():
 def test_env_imports_no_agents_or_baselines():
     bad = _violations(("skylane.env",), ("skylane.agents", "skylane.baselines"))
     assert not bad, "\n".join(bad)
+
+
+def test_validation_is_a_leaf():
+    # config, radio and traffic all build on skylane.validation: it may import nothing of skylane's
+    assert not imports("skylane.validation")
+    assert "skylane.validation" in graph()["skylane.config"]
+    assert {"skylane.radio.link", "skylane.traffic.params"} <= {
+        m for m, e in graph().items() if "skylane.validation" in e
+    }
 
 
 def test_no_import_cycle():

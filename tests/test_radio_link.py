@@ -8,6 +8,7 @@ import pytest
 from hypothesis import example, given, settings
 from hypothesis import strategies as st
 
+from skylane.config import SkylaneConfig, with_overrides
 from skylane.radio import (
     SCENARIOS,
     SIR_CAP_DB,
@@ -23,6 +24,7 @@ from skylane.radio import (
     received_power_dbm,
     sir_db,
 )
+from skylane.validation import ConfigError
 
 
 def test_received_power():
@@ -207,18 +209,37 @@ def test_radio_params_validation():
         40.0,
         8,
     )
+    # one mechanism with the config tree (skylane.validation): a ConfigError (a ValueError) naming field and value
     for field, value, message in (
-        ("scenario", "uma", r"radio.scenario = 'uma' is not one of \('uma-av', 'umi-av', 'rma-av'\)"),
-        ("pathloss", "free", r"radio.pathloss = 'free' is not one of \('mean', 'excess'\)"),
-        ("los_mode", "draw", r"radio.los_mode"),
-        ("fc_ghz", 0.0, r"radio.fc_ghz = 0.0 must be > 0"),
-        ("bandwidth_hz", -1.0, r"radio.bandwidth_hz"),
-        ("h_bs_m", -5.0, r"radio.h_bs_m = -5.0 must be >= 0"),
-        ("n_elements", 0, r"radio.n_elements = 0 must be an integer >= 1"),
-        ("tilt_deg", 100.0, r"radio.tilt_deg = 100.0 must be in \[-90, 90\]"),
+        (
+            "scenario",
+            "uma",
+            r"config field 'scenario' = 'uma' is invalid: allowed one of 'uma-av', 'umi-av', 'rma-av'",
+        ),
+        ("pathloss", "free", r"config field 'pathloss' = 'free' is invalid: allowed one of 'mean', 'excess'"),
+        ("los_mode", "draw", r"config field 'los_mode' = 'draw'"),
+        ("fc_ghz", 0.0, r"config field 'fc_ghz' = 0.0 is invalid: allowed \(0.0, inf\)"),
+        ("bandwidth_hz", -1.0, r"config field 'bandwidth_hz' = -1.0"),
+        ("h_bs_m", -5.0, r"config field 'h_bs_m' = -5.0 is invalid: allowed \[0.0, inf\)"),
+        ("n_elements", 0, r"config field 'n_elements' = 0 is invalid: allowed \[1, inf\)"),
+        ("n_elements", 8.0, r"config field 'n_elements' = 8.0 is invalid: allowed an integer"),
+        ("tilt_deg", 100.0, r"config field 'tilt_deg' = 100.0 is invalid: allowed \[-90.0, 90.0\]"),
+        ("tx_power_dbm", math.nan, r"config field 'tx_power_dbm' = nan is invalid: allowed a finite number"),
+        ("shadowing", 1, r"config field 'shadowing' = 1 is invalid: allowed true or false"),
     ):
-        with pytest.raises(ValueError, match=message):
+        with pytest.raises(ConfigError, match=message):
             RadioParams(**{field: value})
+    assert issubclass(ConfigError, ValueError)
+    assert RadioParams(fc_ghz=2).fc_ghz == 2.0  # an int is accepted for a float, as in the config tree
+
+
+def test_radio_config_and_params_share_one_error_format():
+    # the config tree refuses a value with the same message format (and its section path) as RadioParams
+    with pytest.raises(
+        ConfigError, match=r"config field 'radio.fc_ghz' = 0.0 is invalid: allowed \[0.5, 100.0\]"
+    ):
+        with_overrides(SkylaneConfig(), {"radio.fc_ghz": 0.0})
+    assert SkylaneConfig().radio.radio_params() == RadioParams()
 
 
 _rx = st.lists(st.floats(-150.0, 0.0), min_size=1, max_size=20)

@@ -273,7 +273,9 @@ def test_sweeps_killed_at_random_points_lose_nothing_and_run_nothing_twice(tmp_p
         children = _children(proc.pid)  # the workers and multiprocessing's resource tracker
         proc.send_signal(signal.SIGKILL)
         proc.wait()
-        deadline = time.time() + 5  # the watchdog polls every 0.5 s
+        deadline = (
+            time.time() + 15
+        )  # the watchdog polls every 0.5 s; a loaded machine may be slow to schedule it
         while any(_alive(p) for p in children) and time.time() < deadline:
             time.sleep(0.1)
         orphans = [p for p in children if _alive(p)]

@@ -30,6 +30,7 @@ from skylane.traffic.idm import desired_gap, free_road_acceleration, idm_acceler
 from skylane.traffic.kinematics import wrap_to_pi
 from skylane.traffic.spawn import spawn_envs
 from skylane.traffic.speeds import speed_to_index
+from skylane.validation import ConfigError
 
 P = TrafficParams()  # lane k centre at y = 492 + 4 k, target speeds 5, 10, 15, 20
 
@@ -385,17 +386,38 @@ def test_reference_trace_rejects_bad_input() -> None:
 
 
 def test_params_validation_names_the_field() -> None:
-    with pytest.raises(ValueError, match="lanes_count"):
-        TrafficParams(lanes_count=0)
-    with pytest.raises(ValueError, match="evenly spaced"):
-        TrafficParams(target_speeds=(5.0, 10.0, 20.0))
-    with pytest.raises(ValueError, match="multiple of"):
-        TrafficParams(simulation_frequency=15, policy_frequency=2)
-    with pytest.raises(ValueError, match="lane_altitudes_m"):
-        TrafficParams(lane_altitudes_m=(100.0, 110.0))
-    with pytest.raises(ValueError, match=r"POLITENESS = 1.5"):
-        TrafficParams(POLITENESS=1.5)
+    # one mechanism with the config tree (skylane.validation): a ConfigError (a ValueError) naming field and value
+    for kwargs, message in (
+        ({"lanes_count": 0}, r"config field 'lanes_count' = 0 is invalid: allowed \[1, 1000\]"),
+        ({"lanes_count": 2.0}, r"config field 'lanes_count' = 2.0 is invalid: allowed an integer"),
+        (
+            {"target_speeds": (5.0, 10.0, 20.0)},
+            r"config field 'target_speeds' = \[5.0, 10.0, 20.0\].*evenly spaced",
+        ),
+        ({"target_speeds": (10.0,)}, r"config field 'target_speeds' = \[10.0\].*at least 2"),
+        ({"target_speeds": (-5.0, 0.0, 5.0)}, r"config field 'target_speeds\[0\]' = -5.0"),
+        ({"top_speed": 12.0}, r"config field 'top_speed' = 12.0 is invalid: allowed one of target_speeds"),
+        (
+            {"simulation_frequency": 15, "policy_frequency": 2},
+            r"config field 'simulation_frequency' = 15 .*multiple of policy_frequency = 2",
+        ),
+        ({"lane_altitudes_m": (100.0, 110.0)}, r"config field 'lane_altitudes_m' = \[100.0, 110.0\]"),
+        ({"lane_altitudes_m": (100.0,) * 4 + (-1.0,)}, r"config field 'lane_altitudes_m\[4\]' = -1.0"),
+        ({"POLITENESS": 1.5}, r"config field 'POLITENESS' = 1.5 is invalid: allowed \[0.0, 1.0\]"),
+        ({"MAX_STEERING_ANGLE": 2.0}, r"config field 'MAX_STEERING_ANGLE' = 2.0"),
+        ({"COMFORT_ACC_MIN": 1.0}, r"config field 'COMFORT_ACC_MIN' = 1.0 .*\(-10000.0, 0.0\]"),
+        ({"DELTA_RANGE": (4.0, 100.0)}, r"config field 'DELTA_RANGE\[1\]' = 100.0 .*\(0.0, 100.0\)"),
+        ({"DELTA_RANGE": (4.5, 3.5)}, r"config field 'DELTA_RANGE' = \[4.5, 3.5\]"),
+        ({"speed_limit": math.inf}, r"config field 'speed_limit' = inf .*a finite number"),
+    ):
+        with pytest.raises(ConfigError, match=message):
+            TrafficParams(**kwargs)
+    assert issubclass(ConfigError, ValueError)
     assert TrafficParams(simulation_frequency=20, policy_frequency=2).substeps_per_slot == 10
+    # validated values are normalised as in the config tree: ints for floats, lists to tuples
+    params = TrafficParams(lane_width=4, target_speeds=[5, 10, 15], top_speed=10)
+    assert params.lane_width == 4.0 and isinstance(params.lane_width, float)
+    assert params.target_speeds == (5.0, 10.0, 15.0) and params._top_index == 1
 
 
 def test_altitude_follows_the_lateral_progress() -> None:

@@ -1,19 +1,17 @@
 """One validated configuration tree for skylane (docs/MODEL.md sections 2-7).
 
 Every section is a frozen dataclass whose defaults are the scenario of docs/MODEL.md. Each field carries its allowed range in
-its metadata, so one validator serves all of them: a bad value fails when the config is built or loaded, with a
-message that names the field, the value and what is allowed. Unknown keys in a TOML file are errors, so a typo never
-passes silently (unlike highway-env's config dicts).
+its metadata, so one validator serves all of them (skylane.validation, shared with TrafficParams and RadioParams): a
+bad value fails when the config is built or loaded, with a message that names the field, the value and what is
+allowed. Unknown keys in a TOML file are errors, so a typo never passes silently (unlike highway-env's config dicts).
 """
 
 from __future__ import annotations
 
 import dataclasses
-import math
 import os
 import sys
 import tempfile
-import types
 import typing
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
@@ -23,6 +21,7 @@ from typing import Any
 import tomli_w
 
 from skylane.registry import LEARNERS
+from skylane.validation import ConfigError, _Section, param
 
 if sys.version_info >= (3, 11):
     import tomllib
@@ -48,138 +47,6 @@ __all__ = [
     "with_overrides",
     "with_table",
 ]
-
-
-class ConfigError(ValueError):
-    """A configuration value outside what skylane accepts; ``field`` is the dotted path of the culprit."""
-
-    def __init__(self, field: str, value: Any, allowed: str):
-        self.field, self.value, self.allowed = field, value, allowed
-        super().__init__(f"config field '{field}' = {value!r} is invalid: allowed {allowed}")
-
-    def under(self, prefix: str) -> ConfigError:
-        return ConfigError(f"{prefix}.{self.field}" if prefix else self.field, self.value, self.allowed)
-
-
-def param(
-    default: Any,
-    *,
-    lo: float | None = None,
-    hi: float | None = None,
-    lo_open: bool = False,
-    choices: tuple[Any, ...] | None = None,
-    doc: str = "",
-    option: bool = False,
-) -> Any:
-    """A config field with its allowed range (``lo`` inclusive unless ``lo_open``; ``hi`` inclusive).
-
-    ``option``: a design choice the paper leaves open, added after results were recorded; at its default (the
-    paper-faithful behaviour) it is left out of :meth:`_Section.identity_dict`, so that the results recorded before
-    it existed keep their identity (skylane.experiments' cell keys, a checkpoint's resume check).
-    """
-    meta = {"lo": lo, "hi": hi, "lo_open": lo_open, "choices": choices, "doc": doc, "option": option}
-    if isinstance(default, (list, tuple)):
-        frozen = tuple(tuple(v) if isinstance(v, list) else v for v in default)
-        return field(default_factory=lambda: frozen, metadata=meta)
-    return field(default=default, metadata=meta)
-
-
-def _range_text(meta: Mapping[str, Any]) -> str:
-    if meta.get("choices"):
-        return "one of " + ", ".join(repr(c) for c in meta["choices"])
-    lo, hi = meta.get("lo"), meta.get("hi")
-    left = "(" if meta.get("lo_open") or lo is None else "["
-    right = "]" if hi is not None else ")"
-    return f"{left}{'-inf' if lo is None else lo}, {'inf' if hi is None else hi}{right}"
-
-
-def _check_scalar(name: str, value: Any, kind: type, meta: Mapping[str, Any]) -> Any:
-    """Type- and range-check one scalar; returns it converted (an int is accepted for a float field)."""
-    if kind is bool:
-        if not isinstance(value, bool):
-            raise ConfigError(name, value, "true or false")
-        return value
-    if kind is str:
-        if not isinstance(value, str):
-            raise ConfigError(name, value, f"a string, {_range_text(meta)}")
-    elif kind is int:
-        if isinstance(value, bool) or not isinstance(value, int):
-            raise ConfigError(name, value, f"an integer in {_range_text(meta)}")
-    elif kind is float:
-        if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
-            raise ConfigError(name, value, f"a finite number in {_range_text(meta)}")
-        value = float(value)
-    choices = meta.get("choices")
-    if choices is not None:
-        if value not in choices:
-            raise ConfigError(name, value, _range_text(meta))
-        return value
-    lo, hi = meta.get("lo"), meta.get("hi")
-    if lo is not None and (value < lo or (meta.get("lo_open") and value == lo)):
-        raise ConfigError(name, value, _range_text(meta))
-    if hi is not None and value > hi:
-        raise ConfigError(name, value, _range_text(meta))
-    return value
-
-
-def _check_value(name: str, value: Any, hint: Any, meta: Mapping[str, Any]) -> Any:
-    origin = typing.get_origin(hint)
-    if origin is typing.Union or origin is types.UnionType:
-        args = [a for a in typing.get_args(hint) if a is not type(None)]
-        if value is None:
-            return None
-        return _check_value(name, value, args[0], meta)
-    if origin is tuple:
-        args = typing.get_args(hint)
-        if not isinstance(value, (list, tuple)):
-            raise ConfigError(name, value, f"a list ({_range_text(meta)} each)")
-        if len(args) == 2 and args[1] is Ellipsis:
-            return tuple(_check_value(f"{name}[{i}]", v, args[0], meta) for i, v in enumerate(value))
-        if len(value) != len(args):
-            raise ConfigError(name, value, f"a list of {len(args)} values")
-        return tuple(_check_value(f"{name}[{i}]", v, a, meta) for i, (v, a) in enumerate(zip(value, args)))
-    return _check_scalar(name, value, hint, meta)
-
-
-class _Section:
-    """Validation shared by every config section: each field against its hint and range, then ``_check``."""
-
-    def __post_init__(self) -> None:
-        hints = typing.get_type_hints(type(self))
-        for f in dataclasses.fields(self):
-            if dataclasses.is_dataclass(hints[f.name]):
-                if not isinstance(getattr(self, f.name), hints[f.name]):
-                    raise ConfigError(f.name, getattr(self, f.name), f"a {hints[f.name].__name__}")
-                continue
-            checked = _check_value(f.name, getattr(self, f.name), hints[f.name], f.metadata)
-            object.__setattr__(self, f.name, checked)
-        self._check()
-
-    def _check(self) -> None:
-        """Cross-field checks of a section (overridden where a section has them)."""
-
-    def to_dict(self) -> dict[str, Any]:
-        out: dict[str, Any] = {}
-        for f in dataclasses.fields(self):
-            v = getattr(self, f.name)
-            if isinstance(v, _Section):
-                out[f.name] = v.to_dict()
-            elif isinstance(v, tuple):
-                out[f.name] = [list(x) if isinstance(x, tuple) else x for x in v]
-            elif v is not None:
-                out[f.name] = v
-        return out
-
-    def identity_dict(self) -> dict[str, Any]:
-        """:meth:`to_dict` without the ``option`` fields that are at their default (see :func:`param`)."""
-        out = self.to_dict()
-        for f in dataclasses.fields(self):
-            v = getattr(self, f.name)
-            if isinstance(v, _Section):
-                out[f.name] = v.identity_dict()
-            elif f.metadata.get("option") and v == f.default:
-                out.pop(f.name, None)
-        return out
 
 
 @dataclass(frozen=True)

@@ -39,6 +39,7 @@ from skylane.radio.channel import (
     shadowing_sigmas_db,
 )
 from skylane.radio.geometry import D3D_MIN_M, link_geometry
+from skylane.validation import _Section, param
 
 # With no interferer (a single BS) and no noise, Eq. 9 is +inf. skylane caps every SIR at 60 dB: far above
 # anything an interference-limited layout produces (best SIR about -5 dB with 15 BSs) and above the
@@ -50,38 +51,29 @@ LOS_MODES: tuple[str, ...] = ("mean", "random")
 
 
 @dataclass(frozen=True)
-class RadioParams:
+class RadioParams(_Section):
     """Radio parameters of the link budget (docs/MODEL.md sections 3-4); degrees only in ``tilt_deg``."""
 
-    scenario: str = "uma-av"  # 3GPP TR 36.777 scenario, one of SCENARIOS
-    fc_ghz: float = 2.1  # carrier frequency
-    h_bs_m: float = 0.0  # BS antenna height (the paper's 0 m; 25 m is TR 36.777 UMa)
-    tx_power_dbm: float = 40.0  # P_T of every BS (Eq. 8)
-    n_elements: int = 8  # elements of each sector's vertical ULA (Eq. 4)
-    tilt_deg: float = 10.0  # electrical down-tilt, main lobe this far below the horizon
-    bandwidth_hz: float = 10e6  # W of Eq. 10
-    pathloss: str = "mean"  # "mean" (Eq. 7, TR 36.777 Table B-2) | "excess" (FSPL + eta)
-    los_mode: str = "mean"  # "mean": weight by P_LoS | "random": draw the LoS state per link and slot
-    shadowing: bool = False  # add log-normal shadowing with the TR 36.777 sigma
-    noise: bool = False  # SINR with thermal noise instead of the paper's SIR
-    noise_figure_db: float = 9.0  # UAV receiver noise figure when ``noise``
-    eta_los_db: float = 1.0  # excess loss of a LoS link ("excess" model)
-    eta_nlos_db: float = 20.0  # excess loss of an NLoS link ("excess" model)
-
-    def __post_init__(self) -> None:
-        choices = {"scenario": SCENARIOS, "pathloss": PATHLOSS_MODELS, "los_mode": LOS_MODES}
-        for name, allowed in choices.items():
-            if getattr(self, name) not in allowed:
-                raise ValueError(f"radio.{name} = {getattr(self, name)!r} is not one of {allowed}")
-        for name in ("fc_ghz", "bandwidth_hz"):
-            if not getattr(self, name) > 0.0:
-                raise ValueError(f"radio.{name} = {getattr(self, name)!r} must be > 0")
-        if not self.h_bs_m >= 0.0:
-            raise ValueError(f"radio.h_bs_m = {self.h_bs_m!r} must be >= 0")
-        if int(self.n_elements) != self.n_elements or self.n_elements < 1:
-            raise ValueError(f"radio.n_elements = {self.n_elements!r} must be an integer >= 1")
-        if not -90.0 <= self.tilt_deg <= 90.0:
-            raise ValueError(f"radio.tilt_deg = {self.tilt_deg!r} must be in [-90, 90]")
+    scenario: str = param("uma-av", choices=SCENARIOS, doc="3GPP TR 36.777 scenario")
+    fc_ghz: float = param(2.1, lo=0.0, lo_open=True, doc="carrier frequency, GHz")
+    h_bs_m: float = param(0.0, lo=0.0, doc="BS antenna height, m (the paper's 0 m; 25 m is TR 36.777 UMa)")
+    tx_power_dbm: float = param(40.0, doc="P_T of every BS (Eq. 8), dBm")
+    n_elements: int = param(8, lo=1, doc="elements of each sector's vertical ULA (Eq. 4)")
+    tilt_deg: float = param(
+        10.0, lo=-90.0, hi=90.0, doc="electrical down-tilt, main lobe this far below the horizon, degrees"
+    )
+    bandwidth_hz: float = param(10e6, lo=0.0, lo_open=True, doc="W of Eq. 10, Hz")
+    pathloss: str = param(
+        "mean", choices=PATHLOSS_MODELS, doc="mean (Eq. 7, TR 36.777 Table B-2) or excess (FSPL + eta)"
+    )
+    los_mode: str = param(
+        "mean", choices=LOS_MODES, doc="mean: weight by P_LoS; random: draw the LoS state per link and slot"
+    )
+    shadowing: bool = param(False, doc="add log-normal shadowing with the TR 36.777 sigma")
+    noise: bool = param(False, doc="SINR with thermal noise instead of the paper's SIR")
+    noise_figure_db: float = param(9.0, doc="UAV receiver noise figure when ``noise``, dB")
+    eta_los_db: float = param(1.0, doc="excess loss of a LoS link (excess model), dB")
+    eta_nlos_db: float = param(20.0, doc="excess loss of an NLoS link (excess model), dB")
 
     @property
     def tilt_rad(self) -> float:

@@ -7,6 +7,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from skylane.validation import ConfigError, _Section, param
+
 # Positions of the constants inside the packed float64 vector handed to the numba kernels. A single array
 # (rather than ~25 scalar arguments) keeps numba's per-call dispatch cost to a few microseconds.
 P_LANE0_Y = 0
@@ -37,182 +39,127 @@ P_SIN_BETA_MAX = 24
 N_PARAMS = 25
 
 
-def _check_range(name: str, value: float, low: float, high: float, *, low_open: bool = False) -> None:
-    ok = (low < value if low_open else low <= value) and value <= high and math.isfinite(value)
-    if not ok:
-        bracket = "(" if low_open else "["
-        raise ValueError(
-            f"TrafficParams.{name} = {value!r} is outside the allowed range {bracket}{low}, {high}]"
-        )
-
-
 @dataclass(frozen=True)
-class TrafficParams:
+class TrafficParams(_Section):
     """Geometry, rates and behaviour constants of the aerial highway.
 
     Upper-case fields carry highway-env 1.12's names and defaults (``ControlledVehicle``, ``IDMVehicle``,
     ``Vehicle``), so a reader can check them against its source line by line.
     """
 
-    lanes_count: int = 5
+    lanes_count: int = param(5, lo=1, hi=1000)
     """Number of parallel lanes (>= 1); lane 0 is the leftmost (highway-env's lane 0)."""
-    lane_width: float = 4.0
+    lane_width: float = param(4.0, lo=0.0, lo_open=True, hi=1e3)
     """Lane width [m] (highway-env's ``StraightLane.DEFAULT_WIDTH``)."""
-    lane0_y: float = 492.0
+    lane0_y: float = param(492.0, lo=-1e7, hi=1e7)
     """Lateral position of lane 0's centre [m]; lane k's centre is ``lane0_y + k * lane_width`` (docs/MODEL.md section 2)."""
-    altitude_m: float = 100.0
+    altitude_m: float = param(100.0, lo=0.0, hi=1e5)
     """Altitude of every lane [m] when ``lane_altitudes_m`` is None."""
-    lane_altitudes_m: tuple[float, ...] | None = None
+    lane_altitudes_m: tuple[float, ...] | None = param(None, lo=0.0, hi=1e5)
     """One altitude per lane [m] (stacked 3-D highway); the altitude follows the lateral position linearly."""
-    vehicle_length: float = 5.0
+    vehicle_length: float = param(5.0, lo=0.0, lo_open=True, hi=1e3)
     """UAV body length [m] (highway-env's ``Vehicle.LENGTH``; also the bicycle model's wheelbase)."""
-    vehicle_width: float = 2.0
+    vehicle_width: float = param(2.0, lo=0.0, lo_open=True, hi=1e3)
     """UAV body width [m] (highway-env's ``Vehicle.WIDTH``)."""
-    target_speeds: tuple[float, ...] = (5.0, 10.0, 15.0, 20.0)
+    target_speeds: tuple[float, ...] = param((5.0, 10.0, 15.0, 20.0), lo=0.0)
     """Evenly spaced set-points of FASTER / SLOWER [m/s] (``DiscreteMetaAction.target_speeds``)."""
-    top_speed: float | None = None
+    top_speed: float | None = param(None)
     """The highest set-point FASTER may reach [m/s], one of ``target_speeds`` (None: the last; skylane's
     ``uavs.target_speed_mode = "cap"``, not in highway-env). The speed grid itself stays whole, so speed_to_index
     and the speed reward see the same set-points."""
-    simulation_frequency: int = 15
+    simulation_frequency: int = param(15, lo=1, hi=10_000)
     """Physics rate [Hz]; dt = 1 / simulation_frequency."""
-    policy_frequency: int = 1
+    policy_frequency: int = param(1, lo=1, hi=10_000)
     """Decision rate [Hz]; a slot runs simulation_frequency // policy_frequency substeps."""
-    speed_limit: float = 30.0
+    speed_limit: float = param(30.0, lo=0.0, lo_open=True, hi=1e4)
     """Lane speed limit [m/s]; IDM clips target speeds to [0, speed_limit] (highway-env's highway: 30)."""
-    road_length: float = 10_000.0
+    road_length: float = param(10_000.0, lo=0.0, lo_open=True, hi=1e9)
     """Lane length [m] from x = 0 (``RoadNetwork.straight_road_network`` default); bounds reachability."""
-    enable_lane_change: bool = True
+    enable_lane_change: bool = param(True)
     """Whether IDM-driven vehicles may change lanes with MOBIL (``IDMVehicle.enable_lane_change``)."""
 
     # ControlledVehicle (vehicle/controller.py)
-    KP_A: float = 1 / 0.6
+    KP_A: float = param(1 / 0.6, lo=0.0, lo_open=True, hi=1e4)
     """Speed controller gain [1/s] (1 / TAU_ACC)."""
-    KP_HEADING: float = 1 / 0.2
+    KP_HEADING: float = param(1 / 0.2, lo=0.0, lo_open=True, hi=1e4)
     """Heading controller gain [1/s] (1 / TAU_HEADING)."""
-    KP_LATERAL: float = 1 / 0.6
+    KP_LATERAL: float = param(1 / 0.6, lo=0.0, lo_open=True, hi=1e4)
     """Lateral position controller gain [1/s] (1 / TAU_LATERAL)."""
-    MAX_STEERING_ANGLE: float = math.pi / 3
+    MAX_STEERING_ANGLE: float = param(math.pi / 3, lo=0.0, lo_open=True, hi=math.pi / 2)
     """Steering saturation [rad]."""
     # Vehicle (vehicle/kinematics.py)
-    MAX_SPEED: float = 40.0
+    MAX_SPEED: float = param(40.0, lo=0.0, lo_open=True, hi=1e4)
     """Speed above which acceleration is clipped [m/s]."""
-    MIN_SPEED: float = -40.0
+    MIN_SPEED: float = param(-40.0, lo=-1e4, hi=0.0)
     """Speed below which deceleration is clipped [m/s]."""
     # IDMVehicle (vehicle/behavior.py)
-    ACC_MAX: float = 6.0
+    ACC_MAX: float = param(6.0, lo=0.0, lo_open=True, hi=1e4)
     """IDM maximum acceleration magnitude [m/s^2]."""
-    COMFORT_ACC_MAX: float = 3.0
+    COMFORT_ACC_MAX: float = param(3.0, lo=0.0, lo_open=True, hi=1e4)
     """IDM desired maximum acceleration [m/s^2]."""
-    COMFORT_ACC_MIN: float = -5.0
+    COMFORT_ACC_MIN: float = param(-5.0, lo=-1e4, lo_open=True, hi=0.0)
     """IDM desired maximum deceleration [m/s^2]."""
-    DISTANCE_WANTED: float = 5.0 + 5.0
+    DISTANCE_WANTED: float = param(5.0 + 5.0, lo=0.0, hi=1e4)
     """IDM jam distance [m] (5 + ControlledVehicle.LENGTH in highway-env)."""
-    TIME_WANTED: float = 1.5
+    TIME_WANTED: float = param(1.5, lo=0.0, lo_open=True, hi=1e4)
     """IDM desired time gap [s]."""
-    DELTA: float = 4.0
+    DELTA: float = param(4.0, lo=0.0, lo_open=True, hi=1e4)
     """IDM velocity exponent of UAVs flown by the autopilot."""
-    DELTA_RANGE: tuple[float, float] = (3.5, 4.5)
+    DELTA_RANGE: tuple[float, float] = param((3.5, 4.5), lo=0.0, lo_open=True, hi=100.0, hi_open=True)
     """Range of the randomised exponent of background UAVs (``IDMVehicle.randomize_behavior``)."""
-    POLITENESS: float = 0.0
+    POLITENESS: float = param(0.0, lo=0.0, hi=1.0)
     """MOBIL politeness in [0, 1]."""
-    LANE_CHANGE_MIN_ACC_GAIN: float = 0.2
+    LANE_CHANGE_MIN_ACC_GAIN: float = param(0.2, lo=-1e4, hi=1e4)
     """MOBIL minimum acceleration gain [m/s^2]."""
-    LANE_CHANGE_MAX_BRAKING_IMPOSED: float = 2.0
+    LANE_CHANGE_MAX_BRAKING_IMPOSED: float = param(2.0, lo=0.0, hi=1e4)
     """MOBIL maximum braking imposed on the new follower [m/s^2]."""
-    LANE_CHANGE_DELAY: float = 1.0
+    LANE_CHANGE_DELAY: float = param(1.0, lo=0.0, hi=1e4)
     """Period of MOBIL decisions [s]."""
 
     _packed: np.ndarray = field(init=False, repr=False, compare=False)
     _target_speeds: np.ndarray = field(init=False, repr=False, compare=False)
     _top_index: int = field(init=False, repr=False, compare=False)
 
-    def __post_init__(self) -> None:
-        if not isinstance(self.lanes_count, (int, np.integer)) or not 1 <= self.lanes_count <= 1000:
-            raise ValueError(
-                f"TrafficParams.lanes_count = {self.lanes_count!r} must be an integer in [1, 1000]"
-            )
-        for name in ("simulation_frequency", "policy_frequency"):
-            value = getattr(self, name)
-            if not isinstance(value, (int, np.integer)) or not 1 <= value <= 10_000:
-                raise ValueError(f"TrafficParams.{name} = {value!r} must be an integer in [1, 10000]")
-        if self.simulation_frequency % self.policy_frequency != 0:
-            raise ValueError(
-                f"TrafficParams.simulation_frequency = {self.simulation_frequency} must be a multiple of "
-                f"policy_frequency = {self.policy_frequency} (whole substeps per slot)"
-            )
-        _check_range("lane_width", self.lane_width, 0.0, 1e3, low_open=True)
-        _check_range("lane0_y", self.lane0_y, -1e7, 1e7)
-        _check_range("altitude_m", self.altitude_m, 0.0, 1e5)
-        _check_range("vehicle_length", self.vehicle_length, 0.0, 1e3, low_open=True)
-        _check_range("vehicle_width", self.vehicle_width, 0.0, 1e3, low_open=True)
-        _check_range("speed_limit", self.speed_limit, 0.0, 1e4, low_open=True)
-        _check_range("road_length", self.road_length, 0.0, 1e9, low_open=True)
-        for name in (
-            "KP_A",
-            "KP_HEADING",
-            "KP_LATERAL",
-            "ACC_MAX",
-            "COMFORT_ACC_MAX",
-            "TIME_WANTED",
-            "DELTA",
-        ):
-            _check_range(name, getattr(self, name), 0.0, 1e4, low_open=True)
-        _check_range("MAX_STEERING_ANGLE", self.MAX_STEERING_ANGLE, 0.0, math.pi / 2, low_open=True)
-        _check_range("MAX_SPEED", self.MAX_SPEED, 0.0, 1e4, low_open=True)
-        _check_range("MIN_SPEED", self.MIN_SPEED, -1e4, 0.0)
-        _check_range("COMFORT_ACC_MIN", self.COMFORT_ACC_MIN, -1e4, 0.0, low_open=True)
-        _check_range("DISTANCE_WANTED", self.DISTANCE_WANTED, 0.0, 1e4)
-        _check_range("POLITENESS", self.POLITENESS, 0.0, 1.0)
-        _check_range("LANE_CHANGE_MIN_ACC_GAIN", self.LANE_CHANGE_MIN_ACC_GAIN, -1e4, 1e4)
-        _check_range("LANE_CHANGE_MAX_BRAKING_IMPOSED", self.LANE_CHANGE_MAX_BRAKING_IMPOSED, 0.0, 1e4)
-        _check_range("LANE_CHANGE_DELAY", self.LANE_CHANGE_DELAY, 0.0, 1e4)
-        low, high = self.DELTA_RANGE
-        if not (0 < low <= high < 100):
-            raise ValueError(
-                f"TrafficParams.DELTA_RANGE = {self.DELTA_RANGE!r} must satisfy 0 < low <= high < 100"
-            )
-
+    def _check(self) -> None:
+        """The checks no single field's range expresses (each field's own range is its ``param``)."""
         speeds = np.asarray(self.target_speeds, dtype=np.float64)
-        if (
-            speeds.ndim != 1
-            or speeds.size < 2
-            or not np.all(np.isfinite(speeds))
-            or np.any(np.diff(speeds) <= 0)
-        ):
-            raise ValueError(
-                f"TrafficParams.target_speeds = {self.target_speeds!r} must hold >= 2 finite, strictly "
-                "increasing speeds"
+        steps = np.diff(speeds)
+        if speeds.size < 2 or np.any(steps <= 0):
+            raise ConfigError(
+                "target_speeds",
+                list(self.target_speeds),
+                "at least 2 strictly increasing, evenly spaced speeds",
             )
         # highway-env's MDPVehicle.speed_to_index maps a speed to the nearest set-point by interpolation,
         # which is only the nearest entry when the set-points are evenly spaced.
-        steps = np.diff(speeds)
         if not np.allclose(steps, steps[0], rtol=1e-9, atol=0.0):
-            raise ValueError(
-                f"TrafficParams.target_speeds = {self.target_speeds!r} must be evenly spaced (highway-env's "
-                "MDPVehicle.speed_to_index assumes a uniform grid)"
+            raise ConfigError(
+                "target_speeds",
+                list(self.target_speeds),
+                "evenly spaced speeds (highway-env's MDPVehicle.speed_to_index assumes a uniform grid)",
             )
-        if speeds[0] < 0:
-            raise ValueError(f"TrafficParams.target_speeds = {self.target_speeds!r} must be >= 0")
-        if self.lane_altitudes_m is not None:
-            alts = tuple(float(a) for a in self.lane_altitudes_m)
-            if len(alts) != self.lanes_count:
-                raise ValueError(
-                    f"TrafficParams.lane_altitudes_m has {len(alts)} values; expected one per lane "
-                    f"(lanes_count = {self.lanes_count})"
-                )
-            for k, a in enumerate(alts):
-                _check_range(f"lane_altitudes_m[{k}]", a, 0.0, 1e5)
-            object.__setattr__(self, "lane_altitudes_m", alts)
-        object.__setattr__(self, "target_speeds", tuple(float(s) for s in speeds))
-        top = len(speeds) - 1
-        if self.top_speed is not None:
-            hits = np.flatnonzero(speeds == float(self.top_speed))
-            if not hits.size:
-                raise ValueError(
-                    f"TrafficParams.top_speed = {self.top_speed!r} must be one of target_speeds {self.target_speeds}"
-                )
-            top = int(hits[0])
+        if self.top_speed is not None and self.top_speed not in self.target_speeds:
+            raise ConfigError("top_speed", self.top_speed, f"one of target_speeds {list(self.target_speeds)}")
+        if self.lane_altitudes_m is not None and len(self.lane_altitudes_m) != self.lanes_count:
+            raise ConfigError(
+                "lane_altitudes_m",
+                list(self.lane_altitudes_m),
+                f"one altitude per lane (lanes_count = {self.lanes_count} values)",
+            )
+        if self.simulation_frequency % self.policy_frequency:
+            raise ConfigError(
+                "simulation_frequency",
+                self.simulation_frequency,
+                f"a multiple of policy_frequency = {self.policy_frequency} (whole substeps per slot)",
+            )
+        low, high = self.DELTA_RANGE
+        if not low <= high:
+            raise ConfigError("DELTA_RANGE", list(self.DELTA_RANGE), "[low, high] with low <= high")
+
+    def __post_init__(self) -> None:
+        super().__post_init__()  # every field against its param range, then _check
+        speeds = np.asarray(self.target_speeds, dtype=np.float64)
+        top = len(speeds) - 1 if self.top_speed is None else self.target_speeds.index(self.top_speed)
         object.__setattr__(self, "_top_index", top)
 
         packed = np.empty(N_PARAMS, dtype=np.float64)
