@@ -134,3 +134,27 @@ def test_the_commands(tmp_path):
         _cli(), ["reproduce", "--out", str(tmp_path), "--variant", "nope", "--report-only"]
     )
     assert result.exit_code == 2 and "--variant 'nope' is unknown" in result.output
+
+
+def test_report_only_reports_on_the_finished_cells(tmp_path):
+    variants = [load_variants()["paper"]]
+    budget = StudyBudget("t", episodes=4, seeds=2, eval_episodes=2, n_bs_values=(5,))
+    cells = study_cells(variants, budget)
+    from skylane.experiments.sweep import run_sweep
+
+    run_sweep(
+        [c for c in cells if c.seed == 0],
+        tmp_path,
+        run_cell=fake_run,
+        executor=InlineExecutor(),
+        progress=False,
+    )
+
+    def never(cell, work_dir):
+        raise AssertionError("report_only ran a cell")
+
+    sweep, report = run_study(tmp_path, variants, budget, run_cell=never, progress=False, report_only=True)
+    text = report.read_text()
+    assert "**Partial report**: 4 of 8 cells are done" in text and not sweep.ran
+    rows = json.loads((tmp_path / "summary.json").read_text())
+    assert {r["seeds"] for r in rows} == {1}

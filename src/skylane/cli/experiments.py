@@ -307,6 +307,10 @@ def study_ablations_command(
     retry_failed: Annotated[bool, typer.Option(help="re-run cells recorded as failed")] = False,
     progress: Annotated[bool, typer.Option(help="show a progress bar over cells")] = True,
     list_variants: Annotated[bool, typer.Option("--list", help="list the variants and exit")] = False,
+    report_only: Annotated[
+        bool,
+        typer.Option(help="run nothing: REPORT.md, figures and summary.json from the cells finished so far"),
+    ] = False,
 ):
     """Train BDDQN under each variant (a named set of config overrides: skylane's own, and --variants FILE) and
     measure it against the oracle's bounds beside SDB, A3 and A3@vmax: OUT/REPORT.md, OUT/summary.json, figures."""
@@ -340,7 +344,9 @@ def study_ablations_command(
     if changes:
         budget = dataclasses.replace(budget, name=f"{budget.name} (modified)", **changes)
     try:
-        executor = _executor(backend, workers, address)
+        if report_only and not (out / "cells").is_dir():
+            _fail(f"{out} holds no study to report on (no {out / 'cells'} folder)")
+        executor = None if report_only else _executor(backend, workers, address)
         with _resumable(out):
             try:
                 sweep, report = run_study(
@@ -352,9 +358,11 @@ def study_ablations_command(
                     progress=progress,
                     command=_command_line(),
                     retry_failed=retry_failed,
+                    report_only=report_only,
                 )
             finally:
-                executor.close()
+                if executor is not None:
+                    executor.close()
     except ValueError as err:
         _fail(str(err))
     typer.echo(f"report: {report}; summary: {out / 'summary.json'} ({len(sweep.failed)} failed cells)")

@@ -267,9 +267,20 @@ def write_study_report(
 
     rows = summary_rows(results, groups, budget.n_bs_values)
     goals = [goal_check(rows, v.name, budget.n_bs_values) for v in variants]
+    partial = meta.get("cells_done") != meta.get("cells")
     lines = [
         "# skylane ablation study: the design choices the paper leaves open, against the oracle",
         "",
+        *(
+            [
+                f"> **Partial report**: {meta.get('cells_done')} of {meta.get('cells')} cells are done; every number is "
+                "over the finished cells only (the study runs seed-major, so the first seeds of every variant come "
+                "first). Re-running the same command goes on from where it stopped.",
+                "",
+            ]
+            if partial
+            else []
+        ),
         f"Command: `{meta.get('command', '')}`  ",
         f"skylane {meta.get('skylane', '')}, commit `{meta.get('commit', 'unknown')}`  ",
         f"Machine: {meta.get('machine', '')}, Python {meta.get('python', '')}  ",
@@ -365,27 +376,50 @@ def run_study(
     progress: bool = True,
     command: str = "skylane study ablations",
     retry_failed: bool = False,
+    report_only: bool = False,
 ) -> tuple[SweepReport, Path]:
-    """Run (or resume) the study's cells under ``out_dir``, then write REPORT.md, the figures and summary.json."""
+    """Run (or resume) the study's cells under ``out_dir``, then write REPORT.md, the figures and summary.json;
+    ``report_only``: run nothing, report on the cells finished so far (REPORT.md then says how many)."""
 
     start = time.perf_counter()
     out_dir = Path(out_dir)
     cells = study_cells(variants, budget, bdqn)
     with ResultStore(out_dir).locked():
         return _study(
-            out_dir, cells, variants, budget, bdqn, executor, run_cell, progress, command, retry_failed, start
-        )
+            out_dir, cells, variants, budget, bdqn, executor, run_cell, progress, command, retry_failed, start,
+            report_only,
+        )  # fmt: skip
 
 
 def _study(
-    out_dir, cells, variants, budget, bdqn, executor, run_cell, progress, command, retry_failed, start
+    out_dir,
+    cells,
+    variants,
+    budget,
+    bdqn,
+    executor,
+    run_cell,
+    progress,
+    command,
+    retry_failed,
+    start,
+    report_only,
 ):
     from skylane.experiments.figures import write_panels
     from skylane.experiments.reproduce import _compute_seconds, provenance
 
-    sweep = run_sweep(
-        cells, out_dir, run_cell=run_cell, executor=executor, retry_failed=retry_failed, progress=progress
-    )
+    if report_only:
+        store = ResultStore(out_dir)
+        sweep = SweepReport(
+            total=len(cells),
+            skipped=[c.key for c in cells if store.is_done(c)],
+            failed=[c.key for c in cells if store.is_failed(c)],
+        )
+        sweep.tables = store.consolidate(cells)
+    else:
+        sweep = run_sweep(
+            cells, out_dir, run_cell=run_cell, executor=executor, retry_failed=retry_failed, progress=progress
+        )
     results = study_results(out_dir)
     groups = [v.name for v in variants] + [f"bdqn:{name}" for name in bdqn] + list(RULES)
     figures = write_panels(results, _panels(groups), out_dir / "figures", budget.n_bs_values)
