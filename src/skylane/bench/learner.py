@@ -53,8 +53,10 @@ def measure_learner(
     n_rf: int = 5,
     warmup: int = 100,
 ) -> dict[str, Any]:
-    """``{"learner_updates_per_s": ...}``: full updates (target, loss, backward, clip, Adam) of the paper's
-    network (2 x 256 trunk, 128-unit streams) on one CPU thread, batch 32 by default.
+    """Full updates (target, loss, backward, clip, Adam) of the paper's network (2 x 256 trunk, 128-unit streams) on
+    one CPU thread, batch 32 by default: ``learner_updates_per_s``, the GEMM work of an update, the machine's
+    single-thread sgemm peak at the learner's shape (``sgemm_gflops``) and ``learner_gemm_fraction`` = updates/s x
+    FLOPs per update / sgemm FLOP/s.
 
     ``obs_dim`` defaults to the default scenario's observation size.
     """
@@ -71,11 +73,63 @@ def measure_learner(
         batches = synthetic_batches(16, batch_size, obs_dim, (5, n_rf))
         for i in range(warmup):
             learner.update(batches[i % len(batches)])
-        start = time.perf_counter()
-        for i in range(updates):
-            learner.update(batches[i % len(batches)])
-        elapsed = time.perf_counter() - start
+        # the learner and the machine's GEMM peak alternate in one run, so that both see the same machine (a shared
+        # or loaded host moves both); each is the best of its rounds
+        rate, peak = 0.0, 0.0
+        rounds = 5
+        for _ in range(rounds):
+            start = time.perf_counter()
+            for i in range(updates // rounds):
+                learner.update(batches[i % len(batches)])
+            rate = max(rate, (updates // rounds) / (time.perf_counter() - start))
+            peak = max(peak, sgemm_flops(batch_size, 256, 256, seconds=0.2))
+        flops = update_flops(learner.online, batch_size, target=learner.target is not None)
     finally:
         torch.set_flush_denormal(False)
         torch.set_num_threads(threads)
-    return {"learner_updates_per_s": updates / elapsed}
+    return {
+        "learner_updates_per_s": rate,
+        "learner_flops_per_update": flops,
+        "sgemm_gflops": peak / 1e9,
+        "learner_gemm_fraction": rate * flops / peak,
+    }
+
+
+def forward_flops(net: torch.nn.Module, batch_size: int) -> float:
+    """Multiply-adds x 2 of one forward pass of ``net``'s dense layers for a batch (the block-diagonal output layer
+    counted as the dense GEMM it runs as)."""
+    from skylane.agents.networks import Dense
+
+    return float(
+        sum(
+            2 * batch_size * m.weight.shape[0] * m.weight.shape[1]
+            for m in net.modules()
+            if isinstance(m, Dense)
+        )
+    )
+
+
+def update_flops(net: torch.nn.Module, batch_size: int, target: bool) -> float:
+    """The GEMM work of one update: the online forward of s and of s', the evaluation net's forward of s' (BDDQN,
+    DDQN: the target net; BDQN reuses the online one), and the backward of s (two GEMMs per layer: the input's and the
+    weight's gradient)."""
+    forward = forward_flops(net, batch_size)
+    return forward * (2 + (1 if target else 0) + 2)
+
+
+def sgemm_flops(m: int, k: int, n: int, seconds: float = 0.5) -> float:
+    """Single-thread FLOP/s of ``addmm`` at the learner's shape [m, k] x [k, n] (batch x width x width), the best of
+    a few timed loops: the machine's GEMM peak for the learner's sizes."""
+    gen = torch.Generator().manual_seed(0)
+    x, w, b = (torch.rand(shape, generator=gen) for shape in ((m, k), (k, n), (n,)))
+    out = torch.empty(m, n)
+    for _ in range(50):
+        torch.addmm(b, x, w, out=out)
+    best = 0.0
+    deadline = time.perf_counter() + seconds
+    while time.perf_counter() < deadline:
+        start = time.perf_counter()
+        for _ in range(200):
+            torch.addmm(b, x, w, out=out)
+        best = max(best, 200 * 2 * m * k * n / (time.perf_counter() - start))
+    return best
