@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import copy
+
 import numpy as np
 import pytest
 
@@ -94,6 +96,15 @@ def test_a3_time_to_trigger_of_two_slots():
     first, _ = policy.act(core, None, core.action_mask())
     second, _ = policy.act(core, None, core.action_mask())
     assert core.cand[0, 0, first[0, 0, 1]] == s and core.cand[0, 0, second[0, 0, 1]] == other
+
+
+@pytest.mark.parametrize("name", [p for p in POLICIES if p != "random"])
+def test_the_association_rules_read_the_state(name, core):
+    # a copy of the core's state, without the core, gives the actions the policy takes on the core
+    core.step(make_policy("sdb").act(core, None, core.action_mask())[0])
+    state, mask, quota = copy.deepcopy(core.state), core.action_mask(), core.config.association.quota
+    actions, _ = make_policy(name).act(core, None, mask)
+    np.testing.assert_array_equal(make_policy(name).tele(state, mask, quota), actions[..., 1])
 
 
 def test_greedy_wr_and_random(core):

@@ -67,7 +67,9 @@ def test_bench_quick_reports_every_figure():
         "learner_gemm_fraction",
     ):
         assert figures[key] > 0
-    assert figures["learner_flops_per_update"] == 58_122_240  # the paper's network at batch 32 (bench.learner)
+    assert (
+        figures["learner_flops_per_update"] == 58_122_240
+    )  # the paper's network at batch 32 (bench.learner)
     # a difference of two timings: a --quick run only shows it is measured (its sign is noise at 8 episodes)
     assert math.isfinite(figures["oracle_eval_fraction"]) and figures["eval_64_episodes_s"] > 0
 

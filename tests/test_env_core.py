@@ -2,6 +2,9 @@
 
 from __future__ import annotations
 
+import copy
+import dataclasses
+
 import numpy as np
 import pytest
 from hypothesis import HealthCheck, given, settings
@@ -9,7 +12,7 @@ from hypothesis import strategies as st
 
 from skylane.baselines import make_policy
 from skylane.config import SkylaneConfig, with_overrides
-from skylane.env.core import AerialHighwayCore
+from skylane.env.core import AerialHighwayCore, CoreState, _observe
 from skylane.radio import link_budget
 
 
@@ -233,6 +236,60 @@ def test_state_round_trip_gives_the_same_future():
     twin.set_state(state)
     second = [twin.step(a).obs for a in acts]
     assert all(np.array_equal(a, b) for a, b in zip(first, second))
+
+
+def test_the_core_reads_its_state():
+    core = AerialHighwayCore(SkylaneConfig(), n_envs=2)
+    core.reset(seed=0)
+    core.step(make_policy("sdb").act(core, None, core.action_mask())[0])
+    for f in dataclasses.fields(CoreState):
+        if f.name != "obs":  # the observation is core.observations(), a copy
+            assert getattr(core, f.name) is getattr(core.state, f.name), f.name
+    np.testing.assert_array_equal(core.observations(), core.state.obs)
+    core.sir_db[0, 0, 0] = 99.0  # the facade's arrays are the state's
+    assert core.state.sir_db[0, 0, 0] == 99.0
+    with pytest.raises(AttributeError, match=r"read-only.*core\.state\.serving"):
+        core.serving = np.zeros_like(core.serving)
+    twin = AerialHighwayCore(SkylaneConfig(), n_envs=2)
+    twin.set_state(core.get_state())  # a new state, read through the same facade
+    assert twin.cand is twin.state.cand and twin.cand is not core.cand
+    np.testing.assert_array_equal(twin.cand, core.cand)
+
+
+def test_the_checkpoint_keeps_its_layout():
+    # the layout of the checkpoints written before CoreState: they must stay loadable
+    core = AerialHighwayCore(SkylaneConfig(), n_envs=2)
+    core.reset(seed=0)
+    state = core.get_state()
+    assert list(state) == ["arrays", "traffic", "book", "tally", "rngs"]
+    assert list(state["arrays"]) == [
+        "bs_xy", "serving", "alive", "slot", "d3d_m", "sir_db", "rate_bps", "cand", "wr", "load", "_obs",
+    ]  # fmt: skip
+    assert set(state["traffic"]) == {"f", "i", "b"} and len(state["rngs"]) == 2
+    assert list(state["book"]) == ["handovers", "ping_pongs", "link_failures", "left_bs", "left_slot"]
+    tally = ["ret_tran", "ret_tele", "slots", "speed", "rate", "sir", "connected", "collided"]
+    assert list(state["tally"]) == tally
+    assert state["arrays"]["_obs"].dtype == np.float32 and state["arrays"]["cand"].dtype == np.int64
+
+
+def test_the_observation_is_a_function_of_the_state_and_the_flying_mask():
+    cfg = SkylaneConfig()
+    core = AerialHighwayCore(cfg, n_envs=2)
+    core.reset(seed=3)
+    for _ in range(4):
+        core.step(make_policy("sdb").act(core, None, core.action_mask())[0])
+    state = copy.deepcopy(core.state)
+    for name in ("d3d_m", "sir_db", "rate_bps", "cand", "wr", "load", "obs"):
+        getattr(state, name)[...] = 7
+    envs = np.arange(2)
+    _observe(state, cfg, core.traffic_params, core.radio_params, envs, state.alive.copy())
+    for name in ("d3d_m", "sir_db", "rate_bps", "cand", "wr", "load", "obs"):
+        np.testing.assert_array_equal(getattr(state, name), getattr(core.state, name), err_msg=name)
+    grounded = state.alive.copy()
+    grounded[1, 2] = False  # a UAV not flying gets no candidates and a zero observation
+    _observe(state, cfg, core.traffic_params, core.radio_params, envs, grounded)
+    assert (state.cand[1, 2] == -1).all() and not state.obs[1, 2].any() and state.obs[0].any()
+    np.testing.assert_array_equal(state.alive, core.state.alive)  # the mask is an argument, not the state's
 
 
 @pytest.mark.parametrize(

@@ -172,7 +172,9 @@ def test_replaying_the_optimal_sequence_in_the_env_earns_the_optimum():
     cfg = with_overrides(SkylaneConfig(), {"episode.duration": 15})
     core = AerialHighwayCore(cfg, n_envs=4)
     sdb = make_policy("sdb")
-    (cand, sir, alive), _ = _fly(core, 7, lambda t, c: sdb.tele(c, c.action_mask()))
+    (cand, sir, alive), _ = _fly(
+        core, 7, lambda t, c: sdb.tele(c.state, c.action_mask(), c.config.association.quota)
+    )
     best, _ = best_comm_return(cand, sir, alive)
     seq = best_association(cand, sir, alive)
 

@@ -8,7 +8,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from skylane.radio import (
-    SCENARIOS,
+    SCENARIO_NAMES,
     altitude_range,
     excess_pathloss_db,
     fspl_db,
@@ -156,7 +156,7 @@ def test_altitude_ranges():
     assert altitude_range("uma-av") == (22.5, 300.0)
     assert altitude_range("umi-av") == (22.5, 300.0)
     assert altitude_range("rma-av") == (10.0, 300.0)
-    assert SCENARIOS == ("uma-av", "umi-av", "rma-av")
+    assert SCENARIO_NAMES == ("uma-av", "umi-av", "rma-av")
 
 
 @pytest.mark.parametrize(
@@ -179,7 +179,7 @@ def test_unknown_scenario_is_a_clear_error():
 
 # Property tests over the whole valid domain, including a UAV straight above a BS (d2D = 0) and a BS at the
 # UAV's height (d3D below the 1 m floor).
-_scenario = st.sampled_from(SCENARIOS)
+_scenario = st.sampled_from(SCENARIO_NAMES)
 _fraction = st.floats(0.0, 1.0)
 _d2d = st.one_of(st.just(0.0), st.floats(0.0, 20_000.0))
 

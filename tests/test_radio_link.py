@@ -10,7 +10,7 @@ from hypothesis import strategies as st
 
 from skylane.config import SkylaneConfig, with_overrides
 from skylane.radio import (
-    SCENARIOS,
+    SCENARIO_NAMES,
     SIR_CAP_DB,
     RadioParams,
     altitude_range,
@@ -120,7 +120,7 @@ def _random_layout(rng, scenario, n_env=4, n_uav=5, n_bs=15, h_bs=25.0):
 
 
 _OPTIONS = list(
-    itertools.product(SCENARIOS, ("mean", "excess"), ("mean", "random"), (False, True), (False, True))
+    itertools.product(SCENARIO_NAMES, ("mean", "excess"), ("mean", "random"), (False, True), (False, True))
 )
 
 
@@ -271,7 +271,7 @@ _coord = st.one_of(st.sampled_from([0.0, -0.0, 1e-9, 100.0]), st.floats(-3000.0,
 
 @settings(max_examples=200, deadline=None)
 @given(
-    st.sampled_from(SCENARIOS),
+    st.sampled_from(SCENARIO_NAMES),
     _coord,
     _coord,
     st.floats(0.0, 1.0),

@@ -20,7 +20,7 @@ from typing import Any
 
 import tomli_w
 
-from skylane.registry import LEARNERS
+from skylane.registry import LEARNERS, SCENARIOS
 from skylane.validation import ConfigError, _Section, param
 
 if sys.version_info >= (3, 11):
@@ -168,7 +168,7 @@ class UavConfig(_Section):
 class RadioConfig(_Section):
     """The ground-to-air channel and link (docs/MODEL.md section 3; 3GPP TR 36.777 Annex B, TR 38.901 antenna)."""
 
-    scenario: str = param("uma-av", choices=("uma-av", "umi-av", "rma-av"), doc="TR 36.777 aerial scenario")
+    scenario: str = param("uma-av", choices=SCENARIOS, doc="TR 36.777 aerial scenario")
     fc_ghz: float = param(2.1, lo=0.5, hi=100.0, doc="carrier frequency, GHz")
     h_bs_m: float = param(0.0, lo=0.0, hi=300.0, doc="BS antenna height (0: the paper; 25: TR 36.777 UMa)")
     tx_power_dbm: float = param(40.0, lo=-50.0, hi=80.0, doc="BS transmit power P_T (Eq. 8), dBm")

@@ -3,13 +3,16 @@ choices, the config's and the sweep grid's checks derive from these tuples, so a
 
 - ``LEARNERS``: the learning algorithms (skylane.agents);
 - ``POLICIES``: the rule-based association policies (skylane.baselines), each with a default transport rule;
-- ``TRANSPORTS``: the transport rules a rule policy can fly (``NAME@TRANSPORT``, e.g. ``a3@vmax``).
+- ``TRANSPORTS``: the transport rules a rule policy can fly (``NAME@TRANSPORT``, e.g. ``a3@vmax``);
+- ``SCENARIOS``: the 3GPP TR 36.777 channel scenarios (``radio.scenario``), one ``Scenario`` record each in
+  skylane.radio.channel.SCENARIOS (which checks at import that its records and these names agree).
 """
 
 from __future__ import annotations
 
-__all__ = ["LEARNERS", "POLICIES", "TRANSPORTS"]
+__all__ = ["LEARNERS", "POLICIES", "SCENARIOS", "TRANSPORTS"]
 
 LEARNERS = ("bdqn", "bddqn", "ddqn")
 POLICIES = ("sdb", "max-sir", "a3", "sticky", "greedy-wr", "random")
 TRANSPORTS = ("autopilot", "vmax", "idle", "random")
+SCENARIOS = ("uma-av", "umi-av", "rma-av")

@@ -1,9 +1,10 @@
 """Rule-based baselines (docs/MODEL.md section 7): an association rule combined with a transport rule, all batched.
 
 A policy is any object with ``act(core, obs, mask) -> (actions [E, U, 2], autopilot [E, U] or None)``; the learned
-agents implement the same interface, so evaluation has one path. The association rules read the candidate lists the
-core exposes (``core.cand``: BS indices in the tele action's WR order, -1 padded) with the link budget of the same
-geometry (``core.sir_db``, ``core.d3d_m``) and the BS loads (``core.load``).
+agents implement the same interface, so evaluation has one path. The association rules are functions of the core's
+state (``core.state``, a skylane.env.core.CoreState) and the BS quota: they read its candidate lists (``cand``: BS
+indices in the tele action's WR order, -1 padded) with the link budget of the same geometry (``sir_db``, ``d3d_m``),
+the BS loads (``load``) and the serving BSs (``serving``).
 
 - ``sdb``: the nearest vacant candidate, IDM/MOBIL autopilot transport (the paper's "shortest distance" benchmark);
 - ``max-sir``: the strongest vacant candidate (strongest cell);
@@ -24,28 +25,33 @@ compared at equal transport),
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from typing import TYPE_CHECKING
 
 import numpy as np
 
 from skylane.association.candidates import NO_BS
 from skylane.registry import POLICIES, TRANSPORTS
 
+if TYPE_CHECKING:
+    from skylane.env.core import CoreState
+
 __all__ = ["POLICIES", "TRANSPORTS", "A3Policy", "RulePolicy", "make_policy", "split_name"]
 
 IDLE = 1  # highway-env's DiscreteMetaAction IDLE
 
 
-def _candidate_values(core, table: np.ndarray) -> np.ndarray:
+def _candidate_values(state: CoreState, table: np.ndarray) -> np.ndarray:
     """``table`` [E, U, B] read at each candidate slot; padding gets NaN."""
-    vals = np.take_along_axis(table, np.maximum(core.cand, 0), axis=2)
-    return np.where(core.cand != NO_BS, vals, np.nan)
+    vals = np.take_along_axis(table, np.maximum(state.cand, 0), axis=2)
+    return np.where(state.cand != NO_BS, vals, np.nan)
 
 
-def _vacant(core) -> np.ndarray:
+def _vacant(state: CoreState, quota: int) -> np.ndarray:
     """[E, U, n_rf]: the candidate could take the UAV (it serves it already, or has room under the quota)."""
-    load = np.take_along_axis(core.load[:, None, :].repeat(core.n_uavs, 1), np.maximum(core.cand, 0), axis=2)
-    mine = core.cand == core.serving[..., None]
-    return (core.cand != NO_BS) & (mine | (load < core.config.association.quota))
+    n_uavs = state.cand.shape[1]
+    load = np.take_along_axis(state.load[:, None, :].repeat(n_uavs, 1), np.maximum(state.cand, 0), axis=2)
+    mine = state.cand == state.serving[..., None]
+    return (state.cand != NO_BS) & (mine | (load < quota))
 
 
 def _best_slot(score: np.ndarray, ok: np.ndarray) -> np.ndarray:
@@ -54,26 +60,27 @@ def _best_slot(score: np.ndarray, ok: np.ndarray) -> np.ndarray:
     return np.argmax(s, axis=2)
 
 
-def nearest_vacant(core) -> np.ndarray:
-    return _best_slot(-_candidate_values(core, core.d3d_m), _vacant(core))
+# the association rules: (the core's state, the BS quota) -> the tele action [E, U] int64 (a candidate slot)
+def nearest_vacant(state: CoreState, quota: int) -> np.ndarray:
+    return _best_slot(-_candidate_values(state, state.d3d_m), _vacant(state, quota))
 
 
-def strongest_vacant(core) -> np.ndarray:
-    return _best_slot(_candidate_values(core, core.sir_db), _vacant(core))
+def strongest_vacant(state: CoreState, quota: int) -> np.ndarray:
+    return _best_slot(_candidate_values(state, state.sir_db), _vacant(state, quota))
 
 
-def greedy_wr(core) -> np.ndarray:
-    return np.zeros((core.n_envs, core.n_uavs), dtype=np.int64)
+def greedy_wr(state: CoreState, quota: int) -> np.ndarray:
+    return np.zeros(state.serving.shape, dtype=np.int64)
 
 
-def _serving_slot(core) -> np.ndarray:
+def _serving_slot(state: CoreState) -> np.ndarray:
     """[E, U, n_rf]: the candidate slot of the serving BS (none for a disconnected UAV: padding is no BS)."""
-    return (core.cand == core.serving[..., None]) & (core.cand != NO_BS)
+    return (state.cand == state.serving[..., None]) & (state.cand != NO_BS)
 
 
-def sticky(core) -> np.ndarray:
-    serving_slot = _serving_slot(core)
-    return np.where(serving_slot.any(axis=2), np.argmax(serving_slot, axis=2), strongest_vacant(core))
+def sticky(state: CoreState, quota: int) -> np.ndarray:
+    serving_slot = _serving_slot(state)
+    return np.where(serving_slot.any(axis=2), np.argmax(serving_slot, axis=2), strongest_vacant(state, quota))
 
 
 @dataclass
@@ -94,17 +101,18 @@ class RulePolicy:
             raise ValueError(f"transport rule {self.transport!r} is unknown: allowed {', '.join(TRANSPORTS)}")
         self.rng = np.random.default_rng(self.seed)
 
-    def tele(self, core, mask: np.ndarray) -> np.ndarray:
+    def tele(self, state: CoreState, mask: np.ndarray, quota: int) -> np.ndarray:
+        """The tele action [E, U] (a candidate slot) of every UAV, from the core's state and its BS quota."""
         if self.association == "random":
             tele_mask = mask[..., 5:]
             u = np.where(tele_mask, self.rng.random(tele_mask.shape), -1.0)
             return np.argmax(u, axis=2)
-        return _ASSOCIATION[self.association](core)
+        return _ASSOCIATION[self.association](state, quota)
 
     def act(self, core, obs: np.ndarray, mask: np.ndarray) -> tuple[np.ndarray, np.ndarray | None]:
         shape = (core.n_envs, core.n_uavs)
         actions = np.empty((*shape, 2), dtype=np.int64)
-        actions[..., 1] = self.tele(core, mask)
+        actions[..., 1] = self.tele(core.state, mask, core.config.association.quota)
         if self.transport == "random":
             actions[..., 0] = self.rng.integers(0, 5, size=shape)
         else:
@@ -127,25 +135,25 @@ class A3Policy(RulePolicy):
     _count: np.ndarray | None = field(default=None, init=False, repr=False)
     _target: np.ndarray | None = field(default=None, init=False, repr=False)
 
-    def tele(self, core, mask: np.ndarray) -> np.ndarray:
-        shape = (core.n_envs, core.n_uavs)
+    def tele(self, state: CoreState, mask: np.ndarray, quota: int) -> np.ndarray:
+        shape = state.serving.shape
         if self._count is None or self._count.shape != shape:
             self._count = np.zeros(shape, dtype=np.int64)
             self._target = np.full(shape, NO_BS, dtype=np.int64)
-        fresh = core.slot == 0  # a new episode in that env copy: forget the running triggers
+        fresh = state.slot == 0  # a new episode in that env copy: forget the running triggers
         self._count[fresh] = 0
         self._target[fresh] = NO_BS
 
-        sir = _candidate_values(core, core.sir_db)
-        vacant = _vacant(core)
-        best = strongest_vacant(core)
-        best_bs = np.take_along_axis(core.cand, best[..., None], axis=2)[..., 0]
+        sir = _candidate_values(state, state.sir_db)
+        vacant = _vacant(state, quota)
+        best = strongest_vacant(state, quota)
+        best_bs = np.take_along_axis(state.cand, best[..., None], axis=2)[..., 0]
         best_sir = np.take_along_axis(sir, best[..., None], axis=2)[..., 0]
-        serving_slot = _serving_slot(core)
+        serving_slot = _serving_slot(state)
         has_serving = serving_slot.any(axis=2)
         serving_sir = np.where(serving_slot, sir, -np.inf).max(axis=2)
 
-        entering = has_serving & (best_bs != core.serving) & (best_sir > serving_sir + self.hysteresis_db)
+        entering = has_serving & (best_bs != state.serving) & (best_sir > serving_sir + self.hysteresis_db)
         same = entering & (best_bs == self._target)
         self._count = np.where(entering, np.where(same, self._count + 1, 1), 0)
         self._target = np.where(entering, best_bs, NO_BS)

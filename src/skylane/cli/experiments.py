@@ -16,6 +16,7 @@ from typing import Annotated
 import typer
 
 from skylane.cli.common import _fail, load_scenario
+from skylane.registry import LEARNERS, POLICIES, TRANSPORTS
 
 __all__ = ["reproduce_command", "study_ablations_command", "sweep_command"]
 
@@ -82,8 +83,8 @@ def sweep_command(
     algo: Annotated[
         list[str] | None,
         typer.Option(
-            help="algorithm (repeatable): bdqn, bddqn, ddqn, sdb, max-sir, a3, sticky, greedy-wr, random; a baseline "
-            "may name its transport rule, e.g. a3@vmax (the autopilot at v_max)"
+            help=f"algorithm (repeatable): {', '.join(LEARNERS + POLICIES)}; a baseline may name its transport rule "
+            f"({'|'.join(TRANSPORTS)}), e.g. a3@vmax (the autopilot at v_max)"
         ),
     ] = None,
     speed: Annotated[list[float] | None, typer.Option(help="target speed v in m/s (repeatable)")] = None,

@@ -14,12 +14,17 @@ One slot (paper section III, docs/MODEL.md sections 4-6), for every env copy at 
 An env copy whose UAVs are all terminated or truncated is reset within the same call (autoreset); ``StepResult``
 carries both the true successor observation (``next_obs``, for replay) and the one to act on (``obs``).
 Every stochastic element of env copy e draws from its own generator, seeded from ``SeedSequence(seed).spawn(E)[e]``.
+
+Everything that changes while the batch runs is one ``CoreState`` (``core.state``): the traffic, the BS layouts,
+the association, the counters, the generators and the link budget, candidates and observations of the current
+geometry. The core itself holds only static parameters; ``core.cand``, ``core.serving``, ... are read-only views of
+the state's fields.
 """
 
 from __future__ import annotations
 
 from collections.abc import Sequence
-from dataclasses import dataclass
+from dataclasses import Field, dataclass, field, fields
 from typing import Any, NamedTuple
 
 import numpy as np
@@ -37,7 +42,7 @@ from skylane.association.candidates import NO_BS
 from skylane.config import SkylaneConfig
 from skylane.env.observation import build_observations, observation_bounds, observation_size
 from skylane.env.reward import comm_reward, comm_reward_per_event, transport_reward
-from skylane.radio import link_budget, normalised_rate
+from skylane.radio import RadioParams, link_budget, normalised_rate
 from skylane.traffic import (
     TrafficParams,
     TrafficState,
@@ -96,6 +101,68 @@ class _Tally:
             v[envs] = 0.0
 
 
+@dataclass
+class CoreState:
+    """Everything that determines the future of a core's batch (one per core: ``core.state``), for E env copies,
+    U UAVs, B BSs, K = n_rf candidates and D observation entries. ``get_state`` / ``set_state`` checkpoint it field
+    by field: the arrays under ``"arrays"``, every other field under its own name."""
+
+    traffic: TrafficState  # every vehicle of every copy, the U UAVs first
+    bs_xy: np.ndarray  # [E, B, 2] float64: the BS layout of each copy's episode
+    serving: np.ndarray  # [E, U] int64: serving BS (-1: none)
+    alive: np.ndarray  # [E, U] bool: flying (neither terminated nor truncated)
+    slot: np.ndarray  # [E] int64: slots elapsed in the running episode
+    book: HandoverBook  # handover, ping-pong and link-failure counters of the running episode
+    tally: _Tally  # the sums behind the episode metrics
+    rngs: list[np.random.Generator]  # one per env copy; empty before the first reset
+    # the link budget, candidates and WR of the current geometry: computed once per slot, used by the next step
+    d3d_m: np.ndarray  # [E, U, B] float64
+    sir_db: np.ndarray  # [E, U, B] float64
+    rate_bps: np.ndarray  # [E, U, B] float64
+    cand: np.ndarray  # [E, U, K] int64: BS indices in the tele action's order, -1 padded
+    wr: np.ndarray  # [E, U, K] float64: their weighted rates (Eq. 11)
+    load: np.ndarray  # [E, B] int64: UAVs each BS serves
+    obs: np.ndarray = field(metadata={"checkpoint_key": "_obs"})  # [E, U, D] float32 (key: the checkpoint's)
+
+    @classmethod
+    def empty(
+        cls, n_envs: int, n_uavs: int, n_bs: int, n_rf: int, n_vehicles: int, obs_dim: int
+    ) -> CoreState:
+        """The state before the first reset: no vehicle in the airspace, nobody flying, no generators."""
+        E, U, B = n_envs, n_uavs, n_bs
+        return cls(
+            traffic=TrafficState.empty(E, n_vehicles),
+            bs_xy=np.zeros((E, B, 2)),
+            serving=np.full((E, U), NO_BS, dtype=np.int64),
+            alive=np.zeros((E, U), dtype=bool),
+            slot=np.zeros(E, dtype=np.int64),
+            book=HandoverBook.empty(E, U),
+            tally=_Tally.empty(E, U),
+            rngs=[],
+            d3d_m=np.zeros((E, U, B)),
+            sir_db=np.zeros((E, U, B)),
+            rate_bps=np.zeros((E, U, B)),
+            cand=np.full((E, U, n_rf), NO_BS, dtype=np.int64),
+            wr=np.zeros((E, U, n_rf)),
+            load=np.zeros((E, B), dtype=np.int64),
+            obs=np.zeros((E, U, obs_dim), dtype=np.float32),
+        )
+
+
+class _StateField:
+    """A read-only attribute of the core that reads the field of ``core.state`` of the same name (the facade:
+    ``core.cand is core.state.cand``; its arrays are the state's, so writing into them writes the state)."""
+
+    def __set_name__(self, owner: type, name: str) -> None:
+        self.name = name
+
+    def __get__(self, core: Any, owner: type | None = None) -> Any:
+        return self if core is None else getattr(core.state, self.name)
+
+    def __set__(self, core: Any, value: Any) -> None:
+        raise AttributeError(f"core.{self.name} is read-only: it is core.state.{self.name}")
+
+
 def _traffic_params(config: SkylaneConfig) -> TrafficParams:
     hw, uav, ep = config.highway, config.uavs, config.episode
     return TrafficParams(
@@ -146,7 +213,24 @@ class AerialHighwayCore:
     With ``autoreset=False`` an env copy whose episode ended keeps its final state (``obs`` is ``next_obs``), so a
     single-episode view can hand out the final observation and render the final frame; ``new_episodes()`` then does
     what the autoreset would have done, from the same generators in the same order.
+
+    The running state is ``self.state`` (a ``CoreState``); the attributes below read its fields.
     """
+
+    traffic = _StateField()
+    bs_xy = _StateField()
+    serving = _StateField()
+    alive = _StateField()
+    slot = _StateField()
+    book = _StateField()
+    tally = _StateField()
+    rngs = _StateField()
+    d3d_m = _StateField()
+    sir_db = _StateField()
+    rate_bps = _StateField()
+    cand = _StateField()
+    wr = _StateField()
+    load = _StateField()
 
     def __init__(self, config: SkylaneConfig | None = None, n_envs: int = 1, autoreset: bool = True):
         self.autoreset = autoreset
@@ -164,22 +248,7 @@ class AerialHighwayCore:
         self._fixed_layout = self._initial_layout(config)
 
         E, U, B = n_envs, self.n_uavs, self.n_bs
-        self.traffic = TrafficState.empty(E, self.n_vehicles)
-        self.bs_xy = np.zeros((E, B, 2))
-        self.serving = np.full((E, U), NO_BS, dtype=np.int64)
-        self.alive = np.zeros((E, U), dtype=bool)
-        self.slot = np.zeros(E, dtype=np.int64)
-        self.book = HandoverBook.empty(E, U)
-        self.tally = _Tally.empty(E, U)
-        self.rngs: list[np.random.Generator] = []
-        # the link budget, candidates and WR of the current geometry: computed once per slot, used by the next step
-        self.d3d_m = np.zeros((E, U, B))
-        self.sir_db = np.zeros((E, U, B))
-        self.rate_bps = np.zeros((E, U, B))
-        self.cand = np.full((E, U, self.n_rf), NO_BS, dtype=np.int64)
-        self.wr = np.zeros((E, U, self.n_rf))
-        self.load = np.zeros((E, B), dtype=np.int64)
-        self._obs = np.zeros((E, U, self.obs_dim), dtype=np.float32)
+        self.state = CoreState.empty(E, U, B, self.n_rf, self.n_vehicles, self.obs_dim)
         self._fixed_order = np.ascontiguousarray(np.broadcast_to(np.arange(U), (E, U)))
         self._link_rows = (np.arange(E * U) * B).reshape(E, U)
 
@@ -208,30 +277,31 @@ class AerialHighwayCore:
                     f"seed {seed!r} is invalid: one int, or {self.n_envs} non-negative ints (one per env copy)"
                 )
             streams = [np.random.SeedSequence(int(s)) for s in seeds]
-        self.rngs = [np.random.default_rng(s) for s in streams]
+        self.state.rngs = [np.random.default_rng(s) for s in streams]
         return self._start_episodes(np.arange(self.n_envs))
 
     def new_episodes(self) -> tuple[np.ndarray, np.ndarray]:
         """Start the next episode of every env copy from its running generator; (obs, mask) as ``reset``."""
-        if not self.rngs:
+        if not self.state.rngs:
             return self.reset()
         return self._start_episodes(np.arange(self.n_envs))
 
     def _start_episodes(self, envs: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         self._reset_envs(envs)
-        self._observe(envs)
-        return self._obs.copy(), self.action_mask()
+        state = self.state
+        _observe(state, self.config, self.traffic_params, self.radio_params, envs, state.alive[envs])
+        return state.obs.copy(), self.action_mask()
 
     def _reset_envs(self, envs: np.ndarray) -> None:
-        uav = self.config.uavs
-        rngs = [self.rngs[e] for e in envs]
+        uav, state = self.config.uavs, self.state
+        rngs = [state.rngs[e] for e in envs]
         # each copy has its own generator, so drawing every layout before every spawn keeps each stream's
         # order (layout, then vehicles) while the spawn and its checks run batched
         if self._fixed_layout is not None:
-            self.bs_xy[envs] = self._fixed_layout
+            state.bs_xy[envs] = self._fixed_layout
         else:
             for e, rng in zip(envs, rngs):
-                self.bs_xy[e] = _draw_layout(rng, self.config)
+                state.bs_xy[e] = _draw_layout(rng, self.config)
         arrays = spawn_envs(
             self.traffic_params,
             rngs,
@@ -240,12 +310,12 @@ class AerialHighwayCore:
             x_range=uav.spawn_x_m,
             speed=uav.target_speed,
         )
-        self.traffic.write_envs(envs, arrays, self.traffic_params)
-        self.serving[envs] = NO_BS
-        self.alive[envs] = True
-        self.slot[envs] = 0
-        self.book.reset(envs)
-        self.tally.reset(envs)
+        state.traffic.write_envs(envs, arrays, self.traffic_params)
+        state.serving[envs] = NO_BS
+        state.alive[envs] = True
+        state.slot[envs] = 0
+        state.book.reset(envs)
+        state.tally.reset(envs)
 
     # ------------------------------------------------------------------------------------------------------ step
     def step(self, actions: np.ndarray, autopilot: np.ndarray | None = None) -> StepResult:
@@ -255,30 +325,31 @@ class AerialHighwayCore:
         each UAV's own set-point, the target speed it spawned with) or float (at these set-points in m/s; NaN: not
         on autopilot). None: every UAV flies its meta-actions.
         """
-        if not self.rngs:
+        state = self.state
+        if not state.rngs:
             raise RuntimeError("call reset() before step()")
-        actions = check_actions(actions, self.alive, self.action_dims)
+        actions = check_actions(actions, state.alive, self.action_dims)
         E, U = self.n_envs, self.n_uavs
         cfg = self.config
-        valid = self.alive.copy()
+        valid = state.alive.copy()
 
         # 1. association: quota resolution in a random order (only draws it when a BS could overflow)
         choice = np.where(valid, actions[..., 1], -1)
         order = self._service_order()
-        old = self.serving
-        self.serving = resolve_association(
-            choice, self.cand, self.wr, order, cfg.association.quota, self.n_bs
+        old = state.serving
+        state.serving = resolve_association(
+            choice, state.cand, state.wr, order, cfg.association.quota, self.n_bs
         )
-        self.slot += 1
-        handover = self.book.record(old, self.serving, self.slot, cfg.association.ping_pong_slots)
-        xi = self.book.ho_probability(self.slot)
+        state.slot += 1
+        handover = state.book.record(old, state.serving, state.slot, cfg.association.ping_pong_slots)
+        xi = state.book.ho_probability(state.slot)
 
         # 2. communication reward on the serving link of the geometry the UAVs observed (Eq. 14); the metrics always
         # count Eq. 14, whatever reward.handover_cost the learner is given
-        connected = self.serving != NO_BS
-        link = self._link_rows + np.maximum(self.serving, 0)  # flat index of each UAV's serving link
-        sir0 = self.sir_db.reshape(-1)[link]
-        rate0 = np.where(connected, self.rate_bps.reshape(-1)[link], 0.0)
+        connected = state.serving != NO_BS
+        link = self._link_rows + np.maximum(state.serving, 0)  # flat index of each UAV's serving link
+        sir0 = state.sir_db.reshape(-1)[link]
+        rate0 = np.where(connected, state.rate_bps.reshape(-1)[link], 0.0)
         norm_rate = normalised_rate(sir0, cfg.reward.sir_ref_db)
         r_comm = np.where(valid, comm_reward(norm_rate, xi, connected, cfg.reward.w3), 0.0).astype(np.float32)
         r_tele = r_comm
@@ -291,33 +362,32 @@ class AerialHighwayCore:
         # 3. transport: meta-actions at the first substep, then the slot's physics
         meta = np.full((E, self.n_vehicles), -1, dtype=np.int64)
         meta[:, :U] = np.where(valid, actions[..., 0], -1)
-        self.traffic.autopilot[:, :U] = self._autopilot(autopilot, valid)
-        apply_meta_actions(self.traffic, self.traffic_params, meta)
-        crashed_now = step_slot(self.traffic, self.traffic_params)
+        state.traffic.autopilot[:, :U] = self._autopilot(autopilot, valid)
+        apply_meta_actions(state.traffic, self.traffic_params, meta)
+        crashed_now = step_slot(state.traffic, self.traffic_params)
 
         # 4. transport reward (Eq. 13), terminations, truncations
         collided = crashed_now[:, :U] & valid
-        speed = self.traffic.speed[:, :U]
+        speed = state.traffic.speed[:, :U]
         r_tran = transport_reward(
             speed, collided, cfg.uavs.v_min, cfg.uavs.v_max, cfg.reward.w1, cfg.reward.w2
         )
         r_tran = np.where(valid, r_tran, 0.0).astype(np.float32)
         terminated = collided
         flying = valid & ~collided
-        truncated = flying & (self.slot >= cfg.episode.duration)[:, None]
-        self.traffic.active &= ~self.traffic.crashed  # a collided UAV leaves the airspace
-        self.serving = np.where(flying, self.serving, NO_BS)  # ... and frees its BS
+        truncated = flying & (state.slot >= cfg.episode.duration)[:, None]
+        state.traffic.active &= ~state.traffic.crashed  # a collided UAV leaves the airspace
+        state.serving = np.where(flying, state.serving, NO_BS)  # ... and frees its BS
 
         self._tally(valid, r_tran, r_comm, speed, rate0, sir0, connected, collided)
 
-        # 5. link budget, candidates and observation at the new positions
-        self.alive = flying
-        self._observe(np.arange(E))
-        next_obs, next_mask = self._obs.copy(), self.action_mask()
-        self.alive = flying & ~truncated
+        # 5. link budget, candidates and observation at the new positions, of the UAVs still in the air
+        _observe(state, cfg, self.traffic_params, self.radio_params, np.arange(E), flying)
+        next_obs, next_mask = state.obs.copy(), self.action_mask()
+        state.alive = flying & ~truncated
 
-        serving = self.serving.copy()  # before any reset below
-        done = ~self.alive.any(axis=1)
+        serving = state.serving.copy()  # before any reset below
+        done = ~state.alive.any(axis=1)
         episodes: list[dict[str, Any]] = []
         obs, mask = next_obs, next_mask
         if done.any():
@@ -338,84 +408,30 @@ class AerialHighwayCore:
         if autopilot.dtype.kind != "f":
             return autopilot.astype(bool) & valid
         on = ~np.isnan(autopilot) & valid
-        target = self.traffic.target_speed[:, : self.n_uavs]  # a view: the assignment writes the state
+        target = self.state.traffic.target_speed[:, : self.n_uavs]  # a view: the assignment writes the state
         target[on] = autopilot[on]
         return on
 
     def _service_order(self) -> np.ndarray:
         if self.n_uavs <= self.config.association.quota:  # no BS can overflow: the order cannot matter
             return self._fixed_order
-        return np.stack([rng.permutation(self.n_uavs) for rng in self.rngs])
+        return np.stack([rng.permutation(self.n_uavs) for rng in self.state.rngs])
 
     # --------------------------------------------------------------------------------------------- observation
-    def _observe(self, envs: np.ndarray) -> None:
-        """Link budget, candidate sets, WR ranking and observations of ``envs`` at the current geometry."""
-        cfg = self.config
-        U = self.n_uavs
-        whole = len(envs) == self.n_envs
-        sel = slice(None) if whole else envs
-        st = self.traffic
-        xyz = np.stack([st.x[sel, :U], st.y[sel, :U], altitude_m(st, self.traffic_params)[sel, :U]], axis=-1)
-        los_u, shadow_n = self._radio_draws(envs)
-        lb = link_budget(self.radio_params, self.bs_xy[sel], xyz, los_u=los_u, shadow_n=shadow_n)
-        alive = self.alive[sel]
-        serving = self.serving[sel]
-        assoc = cfg.association
-        cand = candidate_sets(
-            lb.d3d_m,
-            lb.sir_db,
-            alive,
-            self.n_rf,
-            assoc.d_th_m,
-            assoc.gamma_th_db,
-            serving,
-            assoc.exit_hysteresis_db,
-        )
-        load = serving_load(serving, self.n_bs)
-        wr = weighted_rate(lb.rate_bps, cand, serving, load, assoc.ho_penalty)
-        cand, wr = rank_candidates(cand, wr)
-        if assoc.candidate_order != "wr":
-            # the last slot's lists, for "stable"; none at the start of an episode
-            previous = np.where((self.slot[sel] == 0)[:, None, None], NO_BS, self.cand[sel])
-            cand, wr = order_candidates(cand, wr, serving, previous, assoc.candidate_order)
-        self.d3d_m[sel], self.sir_db[sel], self.rate_bps[sel] = lb.d3d_m, lb.sir_db, lb.rate_bps
-        self.cand[sel], self.wr[sel], self.load[sel] = cand, wr, load
-
-        heading = st.heading[sel]
-        vx, vy = st.speed[sel] * np.cos(heading), st.speed[sel] * np.sin(heading)
-        xi = self.book.ho_probability(self.slot)[sel]
-        ob, hw = cfg.observation, cfg.highway
-        out = np.empty((len(envs), U, self.obs_dim), dtype=np.float32)
-        build_observations(
-            st.x[sel], st.y[sel], vx, vy, st.active[sel], alive, U, hw.center_y_m,
-            hw.lanes_count * hw.lane_width_m, ob.x_range_m, ob.v_range, cand, lb.sir_db, load,
-            float(cfg.association.quota), serving, xi, ob.sir_range_db[0], ob.sir_range_db[1], ob.vehicles_count, out,
-        )  # fmt: skip
-        self._obs[sel] = out
-
-    def _radio_draws(self, envs: np.ndarray) -> tuple[np.ndarray | None, np.ndarray | None]:
-        shape = (self.n_uavs, self.n_bs)
-        los_u = shadow_n = None
-        if self.radio_params.los_mode == "random":
-            los_u = np.stack([self.rngs[e].random(shape) for e in envs])
-        if self.radio_params.shadowing:
-            shadow_n = np.stack([self.rngs[e].standard_normal(shape) for e in envs])
-        return los_u, shadow_n
-
     def observations(self) -> np.ndarray:
         """[E, U, D] float32: a copy of the current observation of every UAV (zeros for one that is done)."""
-        return self._obs.copy()
+        return self.state.obs.copy()
 
     def action_mask(self) -> np.ndarray:
         """[E, U, 5 + n_rf] bool: every meta-action is valid; tele indices past the candidate list are masked."""
         mask = np.empty((self.n_envs, self.n_uavs, N_TRANSPORT_ACTIONS + self.n_rf), dtype=bool)
         mask[..., :N_TRANSPORT_ACTIONS] = True
-        mask[..., N_TRANSPORT_ACTIONS:] = self.cand != NO_BS
+        mask[..., N_TRANSPORT_ACTIONS:] = self.state.cand != NO_BS
         return mask
 
     # ------------------------------------------------------------------------------------------------- metrics
     def _tally(self, valid, r_tran, r_tele, speed, rate, sir, connected, collided) -> None:
-        t = self.tally
+        t = self.state.tally
         t.ret_tran += r_tran
         t.ret_tele += r_tele
         t.slots += valid
@@ -428,7 +444,7 @@ class AerialHighwayCore:
 
     def _episode_metrics(self, e: int) -> dict[str, Any]:
         """docs/MODEL.md section 8 for env copy e's finished episode; returns are per-UAV means of the episode sums."""
-        t, b = self.tally, self.book
+        t, b = self.state.tally, self.state.book
         slots = t.slots[e].sum()
         links = t.connected[e].sum()
         collisions = int(t.collided[e].sum())
@@ -446,51 +462,131 @@ class AerialHighwayCore:
             "mean_speed": float(t.speed[e].sum() / max(slots, 1)),
             "mean_rate_mbps": float(t.rate[e].sum() / max(slots, 1) / 1e6),
             "mean_sir_db": float(t.sir[e].sum() / links) if links else float("nan"),
-            "length": int(self.slot[e]),
+            "length": int(self.state.slot[e]),
         }
 
     # ---------------------------------------------------------------------------------------------- checkpoint
     def get_state(self) -> dict[str, Any]:
-        """Everything that determines the future of the batch, as plain NumPy / Python data (for checkpoints)."""
-        arrays = {
-            name: getattr(self, name).copy()
-            for name in (
-                "bs_xy",
-                "serving",
-                "alive",
-                "slot",
-                "d3d_m",
-                "sir_db",
-                "rate_bps",
-                "cand",
-                "wr",
-                "load",
-                "_obs",
-            )
-        }
-        return {
-            "arrays": arrays,
-            "traffic": {"f": self.traffic.f.copy(), "i": self.traffic.i.copy(), "b": self.traffic.b.copy()},
-            "book": self.book.state(),
-            "tally": {k: v.copy() for k, v in vars(self.tally).items()},
-            "rngs": [rng.bit_generator.state for rng in self.rngs],
-        }
+        """Everything that determines the future of the batch, as plain NumPy / Python data (for checkpoints): the
+        fields of ``self.state``, its arrays under ``"arrays"``."""
+        out: dict[str, Any] = {"arrays": {}}
+        for f in fields(CoreState):
+            value = getattr(self.state, f.name)
+            if isinstance(value, np.ndarray):
+                out["arrays"][_checkpoint_key(f)] = value.copy()
+            else:
+                out[f.name] = _dump(value)
+        return out
 
     def set_state(self, state: dict[str, Any]) -> None:
-        for name, value in state["arrays"].items():
-            setattr(self, name, np.array(value, dtype=getattr(self, name).dtype))
-        tr = state["traffic"]
-        self.traffic = TrafficState(
-            np.array(tr["f"], np.float64), np.array(tr["i"], np.int64), np.array(tr["b"], bool)
+        """Continue from ``get_state()``'s data (of a core of the same config and n_envs)."""
+        values = {}
+        for f in fields(CoreState):
+            current = getattr(self.state, f.name)
+            stored = state["arrays"][_checkpoint_key(f)] if isinstance(current, np.ndarray) else state[f.name]
+            values[f.name] = _load(current, stored)
+        self.state = CoreState(**values)
+
+
+# ---------------------------------------------------------------------------------------------------- observation
+def _observe(
+    state: CoreState,
+    config: SkylaneConfig,
+    traffic_params: TrafficParams,
+    radio_params: RadioParams,
+    envs: np.ndarray,
+    flying: np.ndarray,
+) -> None:
+    """Link budget, candidate sets, WR ranking and observations of env copies ``envs`` at the geometry of ``state``,
+    written into its ``d3d_m``, ``sir_db``, ``rate_bps``, ``cand``, ``wr``, ``load`` and ``obs`` (the radio draws
+    come from its generators). ``flying`` [len(envs), U] bool: the UAVs of those copies in the air; only they get
+    candidates and an observation."""
+    assoc, U = config.association, config.uavs.n_uavs
+    whole = len(envs) == len(state.slot)
+    sel = slice(None) if whole else envs
+    st = state.traffic
+    xyz = np.stack([st.x[sel, :U], st.y[sel, :U], altitude_m(st, traffic_params)[sel, :U]], axis=-1)
+    los_u, shadow_n = _radio_draws(radio_params, state.rngs, envs, (U, config.bs.n_bs))
+    lb = link_budget(radio_params, state.bs_xy[sel], xyz, los_u=los_u, shadow_n=shadow_n)
+    serving = state.serving[sel]
+    cand = candidate_sets(
+        lb.d3d_m,
+        lb.sir_db,
+        flying,
+        assoc.n_rf,
+        assoc.d_th_m,
+        assoc.gamma_th_db,
+        serving,
+        assoc.exit_hysteresis_db,
+    )
+    load = serving_load(serving, config.bs.n_bs)
+    wr = weighted_rate(lb.rate_bps, cand, serving, load, assoc.ho_penalty)
+    cand, wr = rank_candidates(cand, wr)
+    if assoc.candidate_order != "wr":
+        # the last slot's lists, for "stable"; none at the start of an episode
+        previous = np.where((state.slot[sel] == 0)[:, None, None], NO_BS, state.cand[sel])
+        cand, wr = order_candidates(cand, wr, serving, previous, assoc.candidate_order)
+    state.d3d_m[sel], state.sir_db[sel], state.rate_bps[sel] = lb.d3d_m, lb.sir_db, lb.rate_bps
+    state.cand[sel], state.wr[sel], state.load[sel] = cand, wr, load
+
+    heading = st.heading[sel]
+    vx, vy = st.speed[sel] * np.cos(heading), st.speed[sel] * np.sin(heading)
+    xi = state.book.ho_probability(state.slot)[sel]
+    ob, hw = config.observation, config.highway
+    out = np.empty((len(envs), U, state.obs.shape[-1]), dtype=np.float32)
+    build_observations(
+        st.x[sel], st.y[sel], vx, vy, st.active[sel], flying, U, hw.center_y_m,
+        hw.lanes_count * hw.lane_width_m, ob.x_range_m, ob.v_range, cand, lb.sir_db, load,
+        float(assoc.quota), serving, xi, ob.sir_range_db[0], ob.sir_range_db[1], ob.vehicles_count, out,
+    )  # fmt: skip
+    state.obs[sel] = out
+
+
+def _radio_draws(
+    radio_params: RadioParams, rngs: list[np.random.Generator], envs: np.ndarray, shape: tuple[int, int]
+) -> tuple[np.ndarray | None, np.ndarray | None]:
+    """The random LoS and shadowing draws [len(envs), U, B] of ``envs``, from their generators (None: not drawn)."""
+    los_u = shadow_n = None
+    if radio_params.los_mode == "random":
+        los_u = np.stack([rngs[e].random(shape) for e in envs])
+    if radio_params.shadowing:
+        shadow_n = np.stack([rngs[e].standard_normal(shape) for e in envs])
+    return los_u, shadow_n
+
+
+# ----------------------------------------------------------------------------------------------------- checkpoint
+def _checkpoint_key(f: Field) -> str:
+    """The name of an array field of CoreState in a checkpoint's ``"arrays"``."""
+    return f.metadata.get("checkpoint_key", f.name)
+
+
+def _dump(value: Any) -> Any:
+    """A field of CoreState that is not an array, as plain NumPy / Python data."""
+    if isinstance(value, TrafficState):
+        return {"f": value.f.copy(), "i": value.i.copy(), "b": value.b.copy()}
+    if isinstance(value, list):  # the generators
+        return [rng.bit_generator.state for rng in value]
+    return {f.name: getattr(value, f.name).copy() for f in fields(value)}  # a dataclass of arrays
+
+
+def _load(current: Any, stored: Any) -> Any:
+    """``stored`` (an array, or ``_dump``'s data) as a new field of the kind of ``current``."""
+    if isinstance(current, np.ndarray):
+        return np.array(stored, dtype=current.dtype)
+    if isinstance(current, TrafficState):
+        return TrafficState(
+            np.array(stored["f"], np.float64), np.array(stored["i"], np.int64), np.array(stored["b"], bool)
         )
-        self.book.load_state(state["book"])
-        for name, value in state["tally"].items():
-            setattr(self.tally, name, np.array(value, dtype=np.float64))
-        self.rngs = []
-        for s in state["rngs"]:
+    if isinstance(current, list):
+        rngs = []
+        for bit_state in stored:
             rng = np.random.default_rng()
-            rng.bit_generator.state = s
-            self.rngs.append(rng)
+            rng.bit_generator.state = bit_state
+            rngs.append(rng)
+        return rngs
+    return type(current)(
+        **{f.name: np.array(stored[f.name], dtype=getattr(current, f.name).dtype) for f in fields(current)}
+    )
 
 
 def _draw_layout(rng: np.random.Generator, config: SkylaneConfig) -> np.ndarray:

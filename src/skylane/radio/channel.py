@@ -3,45 +3,155 @@
 All functions are vectorised NumPy in float64 and broadcast over any shape. Distances in metres,
 carrier frequency ``fc_ghz`` in GHz, heights above ground in metres, ``log`` is log10 (docs/MODEL.md section 3).
 
-Scenario names follow TR 36.777: ``"uma-av"`` (urban macro, the paper's), ``"umi-av"`` (urban micro),
-``"rma-av"`` (rural macro). Aerial heights outside a scenario's range raise ``ValueError``: below
-22.5 m (10 m for RMa-AV) the TR points back to the terrestrial TR 38.901 model, above 300 m it has no model.
+Each TR 36.777 scenario is one ``Scenario`` record in ``SCENARIOS`` (its name -> the record): ``"uma-av"``
+(urban macro, the paper's), ``"umi-av"`` (urban micro), ``"rma-av"`` (rural macro). Every function taking a
+scenario name looks its record up there; the names are also listed in the import-light ``skylane.registry``
+(the config's choices), and this module checks at import that the two agree. Aerial heights outside a
+scenario's range raise ``ValueError``: below 22.5 m (10 m for RMa-AV) the TR points back to the terrestrial
+TR 38.901 model, above 300 m it has no model.
 """
 
 from __future__ import annotations
 
+import math
+from collections.abc import Callable
+from dataclasses import dataclass
 from typing import NamedTuple
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from skylane import registry
 from skylane.radio.geometry import distance_3d_m
 
-SCENARIOS: tuple[str, ...] = ("uma-av", "umi-av", "rma-av")
+Array = NDArray[np.float64]
 
-# TR 36.777 Table B-1 height ranges, lower bound exclusive, upper bound inclusive.
-_ALTITUDE_RANGES_M: dict[str, tuple[float, float]] = {
-    "uma-av": (22.5, 300.0),
-    "umi-av": (22.5, 300.0),
-    "rma-av": (10.0, 300.0),
-}
-# Heights above which Table B-1 gives P_LoS = 1 (UMi-AV has a formula over its whole range).
-_FULL_LOS_ABOVE_M: dict[str, float] = {"uma-av": 100.0, "umi-av": np.inf, "rma-av": 40.0}
+
+class LawTerms(NamedTuple):
+    """What a Table B-2 law may depend on, evaluated once per call (broadcast against each other)."""
+
+    h: Array  # UAV height, m
+    log_h: Array  # log10 h
+    log_fc_20: Array  # 20 log10 fc (fc in GHz)
+    fspl_1m: Array  # 20 log10(40 pi fc / 3), the free-space loss at 1 m (fspl_intercept_db)
+
+
+# A Table B-2 law L = a + b log10(d3D) before its max() floors: the pair (a, b) of the given terms.
+PathlossLaw = Callable[[LawTerms], tuple[ArrayLike, ArrayLike]]
+
+
+@dataclass(frozen=True)
+class Scenario:
+    """One TR 36.777 Annex B scenario: everything the channel functions read of it, in one record.
+
+    The laws are the TR's expressions exactly as evaluated (the same floating-point operations in the same
+    order), as functions of float64 arrays.
+    """
+
+    name: str  # the config's ``radio.scenario``, e.g. "uma-av"
+    title: str  # as the TR writes it, e.g. "UMa-AV" (figures)
+    height_range_m: tuple[float, float]  # Table B-1's UAV heights (lo, hi): valid iff lo < h <= hi
+    full_los_above_m: float  # Table B-1 gives P_LoS = 1 above this height (inf: never)
+    d1_m: Callable[[Array], Array]  # Table B-1's d1 (m) of log10 h
+    p1_m: Callable[[Array], Array]  # Table B-1's p1 (m) of log10 h
+    los: PathlossLaw  # Table B-2's LoS law as (a, b)
+    nlos: PathlossLaw  # Table B-2's NLoS law as (a, b)
+    los_floored_by_fspl: bool  # Table B-2: L_LoS = max(FSPL, law)
+    nlos_floored_by_los: bool  # Table B-2: L_NLoS = max(L_LoS, law)
+    sigma_los_db: Callable[[Array], Array]  # shadow-fading sigma of a LoS link (dB) of h
+    sigma_nlos_db: float  # shadow-fading sigma of an NLoS link, dB (height-independent in every scenario)
+    figure_heights_m: tuple[float, ...]  # the heights ``skylane plot radio`` draws
+
+
 # Table B-2 gives the UMa-AV NLoS law for h <= 100 m only; above, P_LoS = 1 gives it zero weight,
 # and it is evaluated at 100 m so that it stays finite and continuous (used only by figures / tests).
 _UMA_NLOS_MAX_H_M = 100.0
 
+# The registry: TR 36.777 Tables B-1 (height range, d1, p1) and B-2 (path loss, shadowing) per scenario.
+SCENARIOS: dict[str, Scenario] = {
+    s.name: s
+    for s in (
+        Scenario(
+            name="uma-av",
+            title="UMa-AV",
+            height_range_m=(22.5, 300.0),
+            full_los_above_m=100.0,
+            d1_m=lambda log_h: np.maximum(460.0 * log_h - 700.0, 18.0),
+            p1_m=lambda log_h: 4300.0 * log_h - 3800.0,
+            # LoS: 28 + 22 log d3D + 20 log fc; NLoS: -17.5 + (46 - 7 log h) log d3D + 20 log(40 pi fc / 3)
+            los=lambda t: (28.0 + t.log_fc_20, np.full_like(t.h, 22.0)),
+            nlos=lambda t: (-17.5 + t.fspl_1m, 46.0 - 7.0 * np.log10(np.minimum(t.h, _UMA_NLOS_MAX_H_M))),
+            los_floored_by_fspl=False,
+            nlos_floored_by_los=False,
+            # shadowing: LoS 4.64 exp(-0.0066 h), NLoS 6
+            sigma_los_db=lambda h: 4.64 * np.exp(-0.0066 * h),
+            sigma_nlos_db=6.0,
+            figure_heights_m=(30.0, 60.0, 100.0, 200.0),
+        ),
+        Scenario(
+            name="umi-av",
+            title="UMi-AV",
+            height_range_m=(22.5, 300.0),
+            full_los_above_m=math.inf,  # a formula over the whole range
+            d1_m=lambda log_h: np.maximum(294.05 * log_h - 432.94, 18.0),
+            p1_m=lambda log_h: 233.98 * log_h - 0.95,
+            # LoS: max(FSPL, 30.9 + (22.25 - 0.5 log h) log d3D + 20 log fc);
+            # NLoS: max(L_LoS, 32.4 + (43.2 - 7.6 log h) log d3D + 20 log fc)
+            los=lambda t: (30.9 + t.log_fc_20, 22.25 - 0.5 * t.log_h),
+            nlos=lambda t: (32.4 + t.log_fc_20, 43.2 - 7.6 * t.log_h),
+            los_floored_by_fspl=True,
+            nlos_floored_by_los=True,
+            # shadowing: LoS max(5 exp(-0.01 h), 2), NLoS 8
+            sigma_los_db=lambda h: np.maximum(5.0 * np.exp(-0.01 * h), 2.0),
+            sigma_nlos_db=8.0,
+            figure_heights_m=(30.0, 60.0, 100.0, 200.0),
+        ),
+        Scenario(
+            name="rma-av",
+            title="RMa-AV",
+            height_range_m=(10.0, 300.0),
+            full_los_above_m=40.0,
+            d1_m=lambda log_h: np.maximum(1350.8 * log_h - 1602.0, 18.0),
+            p1_m=lambda log_h: np.maximum(15021.0 * log_h - 16053.0, 1000.0),
+            # LoS: max(23.9 - 1.8 log h, 20) log d3D + 20 log(40 pi fc / 3);
+            # NLoS: max(L_LoS, -12 + (35 - 5.3 log h) log d3D + 20 log(40 pi fc / 3))
+            los=lambda t: (t.fspl_1m, np.maximum(23.9 - 1.8 * t.log_h, 20.0)),
+            nlos=lambda t: (-12.0 + t.fspl_1m, 35.0 - 5.3 * t.log_h),
+            los_floored_by_fspl=False,
+            nlos_floored_by_los=True,
+            # shadowing: LoS 4.2 exp(-0.0046 h), NLoS 6
+            sigma_los_db=lambda h: 4.2 * np.exp(-0.0046 * h),
+            sigma_nlos_db=6.0,
+            figure_heights_m=(15.0, 25.0, 40.0, 100.0),
+        ),
+    )
+}
+SCENARIO_NAMES: tuple[str, ...] = tuple(SCENARIOS)
+
+# A record without its name in skylane.registry, or the reverse:
+if SCENARIO_NAMES != registry.SCENARIOS:  # pragma: no cover
+    raise ImportError(
+        f"skylane.registry.SCENARIOS {registry.SCENARIOS} and the records here {SCENARIO_NAMES} differ"
+    )
+
+
+def get_scenario(scenario: str) -> Scenario:
+    """The record of ``scenario``, else raise ``ValueError`` naming the choices."""
+    record = SCENARIOS.get(scenario)
+    if record is None:
+        raise ValueError(f"unknown 3GPP TR 36.777 scenario {scenario!r}; choose one of {SCENARIO_NAMES}")
+    return record
+
 
 def check_scenario(scenario: str) -> str:
     """Return ``scenario`` if it is one of ``SCENARIOS``, else raise ``ValueError`` naming the choices."""
-    if scenario not in _ALTITUDE_RANGES_M:
-        raise ValueError(f"unknown 3GPP TR 36.777 scenario {scenario!r}; choose one of {SCENARIOS}")
+    get_scenario(scenario)
     return scenario
 
 
 def altitude_range(scenario: str) -> tuple[float, float]:
     """UAV height range ``(lo, hi)`` in metres of TR 36.777 Table B-1: valid iff ``lo < h <= hi``."""
-    return _ALTITUDE_RANGES_M[check_scenario(scenario)]
+    return get_scenario(scenario).height_range_m
 
 
 def check_altitude(scenario: str, h_uav_m: ArrayLike) -> None:
@@ -57,6 +167,12 @@ def check_altitude(scenario: str, h_uav_m: ArrayLike) -> None:
         )
 
 
+def _record_at(scenario: str, h_uav_m: ArrayLike) -> tuple[Scenario, Array]:
+    """The record of ``scenario`` and the heights as float64, after ``check_altitude``."""
+    check_altitude(scenario, h_uav_m)
+    return SCENARIOS[scenario], np.asarray(h_uav_m, dtype=np.float64)
+
+
 class LosBreakpoints(NamedTuple):
     """Table B-1 constants per UAV height: d1 (m; +inf where P_LoS = 1) and p1 (m)."""
 
@@ -70,19 +186,11 @@ def los_breakpoints(scenario: str, h_uav_m: ArrayLike) -> LosBreakpoints:
     Where the table gives P_LoS = 1 (UMa-AV above 100 m, RMa-AV above 40 m), d1 = +inf, so that the
     single rule "P = 1 if d2D <= d1" covers both branches.
     """
-    check_altitude(scenario, h_uav_m)
-    h = np.asarray(h_uav_m, dtype=np.float64)
+    record, h = _record_at(scenario, h_uav_m)
     log_h = np.log10(h)
-    if scenario == "uma-av":
-        d1 = np.maximum(460.0 * log_h - 700.0, 18.0)
-        p1 = 4300.0 * log_h - 3800.0
-    elif scenario == "umi-av":
-        d1 = np.maximum(294.05 * log_h - 432.94, 18.0)
-        p1 = 233.98 * log_h - 0.95
-    else:  # rma-av
-        d1 = np.maximum(1350.8 * log_h - 1602.0, 18.0)
-        p1 = np.maximum(15021.0 * log_h - 16053.0, 1000.0)
-    full_los = h > _FULL_LOS_ABOVE_M[scenario]
+    d1 = record.d1_m(log_h)
+    p1 = record.p1_m(log_h)
+    full_los = h > record.full_los_above_m
     # p1 is unused where P_LoS = 1; a placeholder of 1 m keeps exp(-d2D/p1) finite in vectorised code.
     return LosBreakpoints(np.where(full_los, np.inf, d1), np.where(full_los, 1.0, p1))
 
@@ -116,35 +224,17 @@ def pathloss_coefficients(scenario: str, h_uav_m: ArrayLike, fc_ghz: ArrayLike) 
     """The LoS and NLoS laws of TR 36.777 Table B-2 before their max() floors, as (a, b) pairs.
 
     UMi-AV LoS is additionally floored by FSPL and the UMi-AV / RMa-AV NLoS laws by the LoS loss;
-    ``pathloss_los_db`` / ``pathloss_nlos_db`` apply those floors (see ``LOS_FLOORED_BY_FSPL``).
+    ``pathloss_los_db`` / ``pathloss_nlos_db`` apply those floors (``Scenario.los_floored_by_fspl``,
+    ``Scenario.nlos_floored_by_los``).
     """
-    check_altitude(scenario, h_uav_m)
-    h = np.asarray(h_uav_m, dtype=np.float64)
+    record, h = _record_at(scenario, h_uav_m)
     log_h = np.log10(h)
     log_fc_20 = 20.0 * np.log10(np.asarray(fc_ghz, dtype=np.float64))
-    fs = fspl_intercept_db(fc_ghz)
-    if scenario == "uma-av":
-        # LoS: 28 + 22 log d3D + 20 log fc; NLoS: -17.5 + (46 - 7 log h) log d3D + 20 log(40 pi fc / 3)
-        los_a, los_b = 28.0 + log_fc_20, np.full_like(h, 22.0)
-        nlos_a = -17.5 + fs
-        nlos_b = 46.0 - 7.0 * np.log10(np.minimum(h, _UMA_NLOS_MAX_H_M))
-    elif scenario == "umi-av":
-        # LoS: 30.9 + (22.25 - 0.5 log h) log d3D + 20 log fc; NLoS: 32.4 + (43.2 - 7.6 log h) log d3D + 20
-        # log fc
-        los_a, los_b = 30.9 + log_fc_20, 22.25 - 0.5 * log_h
-        nlos_a, nlos_b = 32.4 + log_fc_20, 43.2 - 7.6 * log_h
-    else:  # rma-av
-        # LoS: max(23.9 - 1.8 log h, 20) log d3D + 20 log(40 pi fc / 3);
-        # NLoS: -12 + (35 - 5.3 log h) log d3D + 20 log(40 pi fc / 3)
-        los_a, los_b = fs, np.maximum(23.9 - 1.8 * log_h, 20.0)
-        nlos_a, nlos_b = -12.0 + fs, 35.0 - 5.3 * log_h
+    terms = LawTerms(h, log_h, log_fc_20, fspl_intercept_db(fc_ghz))
+    los_a, los_b = record.los(terms)
+    nlos_a, nlos_b = record.nlos(terms)
     shape = np.broadcast_shapes(h.shape, np.shape(fc_ghz))
     return PathlossCoefficients(*(np.broadcast_to(c, shape) for c in (los_a, los_b, nlos_a, nlos_b)))
-
-
-# Which Table B-2 laws carry a max() floor: UMi-AV LoS >= FSPL; UMi-AV and RMa-AV NLoS >= LoS.
-LOS_FLOORED_BY_FSPL: dict[str, bool] = {"uma-av": False, "umi-av": True, "rma-av": False}
-NLOS_FLOORED_BY_LOS: dict[str, bool] = {"uma-av": False, "umi-av": True, "rma-av": True}
 
 
 def fspl_db(d3d_m: ArrayLike, fc_ghz: ArrayLike) -> NDArray[np.float64]:
@@ -159,7 +249,7 @@ def pathloss_los_db(
     coef = pathloss_coefficients(scenario, h_uav_m, fc_ghz)
     d3d = distance_3d_m(d2d_m, h_uav_m, h_bs_m)
     loss = coef.los_a + coef.los_b * np.log10(d3d)
-    return np.maximum(loss, fspl_db(d3d, fc_ghz)) if LOS_FLOORED_BY_FSPL[scenario] else loss
+    return np.maximum(loss, fspl_db(d3d, fc_ghz)) if SCENARIOS[scenario].los_floored_by_fspl else loss
 
 
 def pathloss_nlos_db(
@@ -173,7 +263,7 @@ def pathloss_nlos_db(
     coef = pathloss_coefficients(scenario, h_uav_m, fc_ghz)
     d3d = distance_3d_m(d2d_m, h_uav_m, h_bs_m)
     loss = coef.nlos_a + coef.nlos_b * np.log10(d3d)
-    if NLOS_FLOORED_BY_LOS[scenario]:
+    if SCENARIOS[scenario].nlos_floored_by_los:
         loss = np.maximum(loss, pathloss_los_db(scenario, d2d_m, h_uav_m, h_bs_m, fc_ghz))
     return loss
 
@@ -227,16 +317,11 @@ class ShadowingSigmas(NamedTuple):
 def shadowing_sigmas_db(scenario: str, h_uav_m: ArrayLike) -> ShadowingSigmas:
     """Shadow-fading sigma of TR 36.777 Annex B (listed with Table B-2) for LoS and NLoS links, in dB.
 
-    UMa-AV: LoS 4.64 exp(-0.0066 h), NLoS 6; UMi-AV: LoS max(5 exp(-0.01 h), 2), NLoS 8;
-    RMa-AV: LoS 4.2 exp(-0.0046 h), NLoS 6.
+    ``Scenario.sigma_los_db`` of h and the constant ``Scenario.sigma_nlos_db``, e.g. UMa-AV: LoS
+    4.64 exp(-0.0066 h), NLoS 6; UMi-AV: LoS max(5 exp(-0.01 h), 2), NLoS 8; RMa-AV: LoS 4.2 exp(-0.0046 h), NLoS 6.
     """
-    check_altitude(scenario, h_uav_m)
-    h = np.asarray(h_uav_m, dtype=np.float64)
-    if scenario == "uma-av":
-        return ShadowingSigmas(4.64 * np.exp(-0.0066 * h), np.full_like(h, 6.0))
-    if scenario == "umi-av":
-        return ShadowingSigmas(np.maximum(5.0 * np.exp(-0.01 * h), 2.0), np.full_like(h, 8.0))
-    return ShadowingSigmas(4.2 * np.exp(-0.0046 * h), np.full_like(h, 6.0))
+    record, h = _record_at(scenario, h_uav_m)
+    return ShadowingSigmas(record.sigma_los_db(h), np.full_like(h, record.sigma_nlos_db))
 
 
 def shadowing_sigma_db(scenario: str, h_uav_m: ArrayLike, los_weight: ArrayLike) -> NDArray[np.float64]:

@@ -2,8 +2,8 @@
 
 It evaluates what ``link_budget_reference`` composes from the public NumPy functions (paper Eqs. 5-10;
 TR 36.777 Tables B-1, B-2; TR 38.901 Table 7.3-1); the parity test holds the two together. Height-only
-terms (Table B-1's d1, p1, the Table B-2 coefficients, the shadowing variances) arrive precomputed per UAV,
-so the tables live in ``channel.py`` only. Constants are passed in rather than read from other modules,
+terms (Table B-1's d1, p1, the Table B-2 coefficients, the shadowing variances) arrive precomputed per UAV and
+the scenario's floors as flags, so the tables live in ``channel.py``'s ``Scenario`` records only. Constants are passed in rather than read from other modules,
 because a cached kernel would keep their old values.
 
 Why it is shaped as it is (measured on one core of the development machine): a libm call costs 10-40 ns

@@ -25,12 +25,11 @@ from skylane.radio.antenna import (
     sector_gain_db,
 )
 from skylane.radio.channel import (
-    LOS_FLOORED_BY_FSPL,
-    NLOS_FLOORED_BY_LOS,
-    SCENARIOS,
+    SCENARIO_NAMES,
     check_altitude,
     excess_pathloss_db,
     fspl_intercept_db,
+    get_scenario,
     los_breakpoints,
     los_probability,
     mean_pathloss_db,
@@ -54,7 +53,7 @@ LOS_MODES: tuple[str, ...] = ("mean", "random")
 class RadioParams(_Section):
     """Radio parameters of the link budget (docs/MODEL.md sections 3-4); degrees only in ``tilt_deg``."""
 
-    scenario: str = param("uma-av", choices=SCENARIOS, doc="3GPP TR 36.777 scenario")
+    scenario: str = param("uma-av", choices=SCENARIO_NAMES, doc="3GPP TR 36.777 scenario")
     fc_ghz: float = param(2.1, lo=0.0, lo_open=True, doc="carrier frequency, GHz")
     h_bs_m: float = param(0.0, lo=0.0, doc="BS antenna height, m (the paper's 0 m; 25 m is TR 36.777 UMa)")
     tx_power_dbm: float = param(40.0, doc="P_T of every BS (Eq. 8), dBm")
@@ -272,6 +271,7 @@ def link_budget(
     uav = np.ascontiguousarray(_broadcast_rows(uav, lead, rows[0]).T)  # [3, rows]: x, y, z each contiguous
     unused = np.empty((0, 0))
     noise_dbm = params.noise_dbm
+    scenario = get_scenario(params.scenario)
     out = [np.empty(rows) for _ in LinkBudget._fields]
     link_budget_kernel(
         bs,
@@ -280,8 +280,8 @@ def link_budget(
         _row_envs(n_env, n_uav),
         _row_coefficients(params.scenario, params.fc_ghz, uav[2].tobytes()),
         float(fspl_intercept_db(params.fc_ghz)),
-        LOS_FLOORED_BY_FSPL[params.scenario],
-        NLOS_FLOORED_BY_LOS[params.scenario],
+        scenario.los_floored_by_fspl,
+        scenario.nlos_floored_by_los,
         params.pathloss == "excess",
         float(params.eta_los_db),
         float(params.eta_nlos_db),

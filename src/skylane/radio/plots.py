@@ -31,12 +31,7 @@ LANE_WIDTH_M = 4.0
 MAP_ALTITUDE_M = 100.0
 MAP_STEP_M = 5.0
 
-_SCENARIO_TITLES = {"uma-av": "UMa-AV", "umi-av": "UMi-AV", "rma-av": "RMa-AV"}
-_ALTITUDES_M = {
-    "uma-av": (30.0, 60.0, 100.0, 200.0),
-    "umi-av": (30.0, 60.0, 100.0, 200.0),
-    "rma-av": (15.0, 25.0, 40.0, 100.0),
-}
+_PANEL_WIDTH_IN = 5.0  # one panel per registered scenario (skylane.radio.channel.SCENARIOS)
 
 
 def _pyplot():
@@ -48,11 +43,18 @@ def _pyplot():
     return plt
 
 
+def _scenario_panels(plt, height_in: float):
+    """A figure with one row of axes sharing y, one per registered scenario in registry order."""
+    n = len(SCENARIOS)
+    fig, axes = plt.subplots(1, n, figsize=(_PANEL_WIDTH_IN * n, height_in), sharey=True, squeeze=False)
+    return fig, axes[0]
+
+
 def _plot_pathloss(plt, path: Path, params: RadioParams) -> Path:
     d2d = np.linspace(1.0, 2000.0, 800)
-    fig, axes = plt.subplots(1, 3, figsize=(15, 4.6), sharey=True)
-    for ax, scenario in zip(axes, SCENARIOS, strict=True):
-        for k, h in enumerate(_ALTITUDES_M[scenario]):
+    fig, axes = _scenario_panels(plt, 4.6)
+    for ax, (scenario, record) in zip(axes, SCENARIOS.items(), strict=True):
+        for k, h in enumerate(record.figure_heights_m):
             colour = f"C{k}"
             args = (scenario, d2d, h, params.h_bs_m, params.fc_ghz)
             ax.plot(d2d, pathloss_los_db(*args), color=colour, ls="--", lw=1)
@@ -61,7 +63,7 @@ def _plot_pathloss(plt, path: Path, params: RadioParams) -> Path:
             ax.plot(d2d, mean_pathloss_db(*args), color=colour, lw=2, label=f"h = {h:g} m")
         excess = excess_pathloss_db(d2d, 100.0, params.h_bs_m, params.fc_ghz, scenario=scenario)
         ax.plot(d2d, excess, color="k", lw=1.2, ls="-.", label="excess model, h = 100 m")
-        ax.set_title(f"{_SCENARIO_TITLES[scenario]} (TR 36.777 Table B-2)")
+        ax.set_title(f"{record.title} (TR 36.777 Table B-2)")
         ax.set_xlabel("horizontal distance $d_{2D}$ [m]")
         ax.grid(alpha=0.3)
     axes[0].set_ylabel("path loss [dB]")
@@ -78,13 +80,13 @@ def _plot_pathloss(plt, path: Path, params: RadioParams) -> Path:
 
 def _plot_los_probability(plt, path: Path) -> Path:
     d2d = np.linspace(0.0, 2000.0, 800)
-    fig, axes = plt.subplots(1, 3, figsize=(15, 4.2), sharey=True)
-    for ax, scenario in zip(axes, SCENARIOS, strict=True):
-        for k, h in enumerate(_ALTITUDES_M[scenario]):
+    fig, axes = _scenario_panels(plt, 4.2)
+    for ax, (scenario, record) in zip(axes, SCENARIOS.items(), strict=True):
+        for k, h in enumerate(record.figure_heights_m):
             p_los = los_probability(scenario, d2d, h)
             label = f"h = {h:g} m" + (" (table: P = 1)" if np.all(p_los == 1.0) else "")
             ax.plot(d2d, p_los, color=f"C{k}", lw=2, label=label)
-        ax.set_title(f"{_SCENARIO_TITLES[scenario]} (TR 36.777 Table B-1)")
+        ax.set_title(f"{record.title} (TR 36.777 Table B-1)")
         ax.set_xlabel("horizontal distance $d_{2D}$ [m]")
         ax.set_ylim(0.0, 1.05)
         ax.grid(alpha=0.3)
@@ -201,8 +203,9 @@ def _plot_sir_map(plt, path: Path, params: RadioParams, seed: int) -> Path:
 def write_radio_figures(out_dir: Path, seed: int = 0, params: RadioParams | None = None) -> list[Path]:
     """Write the radio figures as PNGs into ``out_dir`` (created if needed) and return their paths.
 
-    Path loss and P_LoS versus distance for the three TR 36.777 scenarios and several altitudes, the
-    TR 38.901 antenna pattern, and the best-server SIR map of a random 15-BS layout at 100 m.
+    Path loss and P_LoS versus distance for every registered TR 36.777 scenario (one panel each) at the
+    altitudes of its record (``Scenario.figure_heights_m``), the TR 38.901 antenna pattern, and the
+    best-server SIR map of a random 15-BS layout at 100 m.
     """
     params = RadioParams() if params is None else params
     out = Path(out_dir)
