@@ -5,6 +5,7 @@ from __future__ import annotations
 import shutil
 from pathlib import Path
 
+import numpy as np
 import pytest
 import torch
 
@@ -149,3 +150,72 @@ def test_checkpoints_load_weights_only_and_refuse_code(straight, tmp_path):
     torch.save({"weights": torch.zeros(3)}, foreign)
     with pytest.raises(CheckpointError, match="not a skylane agent checkpoint"):
         load_checkpoint(foreign)
+
+
+def test_a_checkpoint_from_before_the_algorithm_seam_resumes(straight, tmp_path):
+    """Checkpoints written before skylane.agents.algorithm kept DQN's update credit among the run's counters."""
+    from skylane.agents.checkpoint import save_checkpoint
+
+    out = tmp_path / "legacy"
+    train(small_config(), EPISODES, out, progress=False, checkpoint_every=3, stop_after=5)
+    state = load_checkpoint(out / "checkpoint.pt")
+    assert state["update_credit"] % 1.0 != 0.0  # 0.55 updates per step: a fractional credit is carried over
+    state["counters"]["update_credit"] = state.pop("update_credit")
+    save_checkpoint(state, out / "checkpoint.pt")
+    resumed = train(small_config(), EPISODES, out, resume=True, progress=False, checkpoint_every=3)
+    assert resumed.metrics_csv.read_text() == straight.metrics_csv.read_text()
+    assert resumed.updates == straight.updates
+
+
+class _Coin:
+    """The smallest algorithm the seam admits: uniformly random valid actions, no parameters, one counter."""
+
+    def __init__(self, config, obs_dim, action_dims, device="cpu"):
+        self.rng = np.random.default_rng(config.seed)
+        self.n_tran = action_dims[0]
+        self.updates = 0
+        self.seen = 0
+
+    architecture = property(lambda self: {"algo": "coin"})
+
+    def act(self, obs, mask, progress):
+        def pick(m):  # a random valid index along the last axis (the first one where none is valid)
+            scores = self.rng.random(m.shape) * m
+            return scores.argmax(axis=-1)
+
+        return np.stack([pick(mask[..., : self.n_tran]), pick(mask[..., self.n_tran :])], axis=-1)
+
+    def observe(self, obs, mask, actions, result):
+        self.seen += int(result.valid.sum())
+
+    def update(self):
+        self.updates += 1
+        return []
+
+    def log_fields(self):
+        return {"seen": float(self.seen)}
+
+    def policy(self):
+        raise NotImplementedError
+
+    def state_dict(self):
+        return {"coin": {"seen": self.seen, "updates": self.updates, "rng": self.rng.bit_generator.state}}
+
+    def load_state_dict(self, state):
+        self.seen, self.updates = state["coin"]["seen"], state["coin"]["updates"]
+        self.rng.bit_generator.state = state["coin"]["rng"]
+
+
+def test_the_training_loop_drives_any_algorithm_of_the_seam(tmp_path, monkeypatch):
+    from skylane.agents import training
+
+    monkeypatch.setattr(training, "make_algorithm", lambda config, *args: _Coin(config, *args))
+    straight = train(small_config(), 6, tmp_path / "a", progress=False, checkpoint_every=2)
+    header = straight.metrics_csv.read_text().splitlines()[0].split(",")
+    assert header[:3] == ["episode", "global_step", "seen"]  # the algorithm's own column, no epsilon
+    assert straight.updates == 6 * small_config().episode.duration // 2  # once per env step, 2 copies
+    assert load_checkpoint(straight.checkpoint)["coin"]["seen"] > 0
+    # the loop's resume contract holds for it too
+    train(small_config(), 6, tmp_path / "b", progress=False, checkpoint_every=2, stop_after=3)
+    resumed = train(small_config(), 6, tmp_path / "b", resume=True, progress=False, checkpoint_every=2)
+    assert resumed.metrics_csv.read_text() == straight.metrics_csv.read_text()

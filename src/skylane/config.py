@@ -282,7 +282,7 @@ class ObservationConfig(_Section):
 class AgentConfig(_Section):
     """Learner hyperparameters (docs/MODEL.md section 7; the paper's Adam lr, gamma and batch, the rest documented)."""
 
-    algo: str = param("bddqn", choices=LEARNERS, doc="the learner (skylane.registry.LEARNERS)")
+    algo: str = param("bddqn", choices=tuple(LEARNERS), doc="the learner (skylane.registry.LEARNERS)")
     lr: float = param(5e-4, lo=0.0, lo_open=True, hi=1.0, doc="Adam learning rate")
     gamma: float = param(0.8, lo=0.0, hi=1.0, doc="discount factor")
     batch_size: int = param(32, lo=1, hi=65536, doc="minibatch size")

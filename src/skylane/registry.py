@@ -1,7 +1,8 @@
 """The names of skylane's extensible families, in one import-light place (no NumPy, numba or torch): the CLI's
-choices, the config's and the sweep grid's checks derive from these tuples, so a new entry is named once here.
+choices, the config's and the sweep grid's checks derive from these, so a new entry is named once here.
 
-- ``LEARNERS``: the learning algorithms (skylane.agents);
+- ``LEARNERS``: the learning algorithms, name -> the module that implements it (``make`` and ``load_policy``,
+  see skylane.agents.algorithm);
 - ``POLICIES``: the rule-based association policies (skylane.baselines), each with a default transport rule;
 - ``TRANSPORTS``: the transport rules a rule policy can fly (``NAME@TRANSPORT``, e.g. ``a3@vmax``);
 - ``SCENARIOS``: the 3GPP TR 36.777 channel scenarios (``radio.scenario``), one ``Scenario`` record each in
@@ -12,7 +13,7 @@ from __future__ import annotations
 
 __all__ = ["LEARNERS", "POLICIES", "SCENARIOS", "TRANSPORTS"]
 
-LEARNERS = ("bdqn", "bddqn", "ddqn")
+LEARNERS = {"bdqn": "skylane.agents.dqn", "bddqn": "skylane.agents.dqn", "ddqn": "skylane.agents.dqn"}
 POLICIES = ("sdb", "max-sir", "a3", "sticky", "greedy-wr", "random")
 TRANSPORTS = ("autopilot", "vmax", "idle", "random")
 SCENARIOS = ("uma-av", "umi-av", "rma-av")

@@ -1,6 +1,9 @@
 """skylane's learning agents (docs/MODEL.md section 7): BDQN, BDDQN and the DDQN baseline, their training,
 checkpoints and evaluation.
 
+- :mod:`.algorithm` is the seam between the training loop and an algorithm (``act``, ``observe``, ``update``,
+  ``state_dict``, ``policy``); :mod:`.dqn` is the DQN family, read top to bottom;
+
 - :func:`train` trains ``config.agent.algo`` on the batched env core and writes metrics, TensorBoard logs, the
   resolved config and resumable checkpoints;
 - :func:`load_policy` gives a checkpoint's greedy policy, :func:`save_policy` writes it alone (weights only);
@@ -15,12 +18,15 @@ from typing import Any
 _EXPORTS = {
     "CheckpointError": "skylane.agents.checkpoint",
     "EvalResult": "skylane.agents.evaluation",
-    "GreedyPolicy": "skylane.agents.evaluation",
+    "Algorithm": "skylane.agents.algorithm",
+    "DQN": "skylane.agents.dqn",
+    "GreedyPolicy": "skylane.agents.dqn",
     "evaluate": "skylane.agents.evaluation",
     "evaluation_seed": "skylane.agents.evaluation",
     "load_policy": "skylane.agents.evaluation",
     "save_policy": "skylane.agents.evaluation",
-    "Learner": "skylane.agents.learner",
+    "Learner": "skylane.agents.dqn",
+    "make_algorithm": "skylane.agents.algorithm",
     "TrainingRun": "skylane.agents.training",
     "TrainResult": "skylane.agents.training",
     "train": "skylane.agents.training",
@@ -36,6 +42,8 @@ def __getattr__(name: str) -> Any:
 
 
 __all__ = [
+    "DQN",
+    "Algorithm",
     "CheckpointError",
     "EvalResult",
     "GreedyPolicy",
@@ -45,6 +53,7 @@ __all__ = [
     "evaluate",
     "evaluation_seed",
     "load_policy",
+    "make_algorithm",
     "save_policy",
     "train",
 ]

@@ -26,7 +26,6 @@ from skylane.config import atomic_write
 
 __all__ = [
     "CheckpointError",
-    "architecture",
     "config_differences",
     "fingerprint",
     "from_safe",
@@ -71,24 +70,6 @@ def from_safe(obj: Any) -> Any:
 def fingerprint(data: Any) -> str:
     """A short stable hash of JSON-able ``data`` (sorted keys)."""
     return hashlib.sha256(json.dumps(data, sort_keys=True, default=str).encode()).hexdigest()[:16]
-
-
-def architecture(agent: Any, obs_dim: int, action_dims: tuple[int, int]) -> dict[str, Any]:
-    """What fixes the network's parameter shapes and meaning (``agent`` is a skylane.config.AgentConfig)."""
-    arch = {
-        "algo": agent.algo,
-        "obs_dim": int(obs_dim),
-        "action_dims": [int(n) for n in action_dims],
-        "hidden": [int(h) for h in agent.hidden],
-        "value_hidden": int(agent.value_hidden),
-        "advantage_hidden": int(agent.advantage_hidden),
-        "dueling": agent.dueling,
-    }
-    if (
-        agent.value_streams != "shared"
-    ):  # recorded only where it differs, so older checkpoints keep their record
-        arch["value_streams"] = agent.value_streams
-    return arch
 
 
 def config_differences(stored: dict[str, Any], current: dict[str, Any], prefix: str = "") -> list[str]:

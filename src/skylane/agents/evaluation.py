@@ -2,7 +2,7 @@
 policy.
 
 A *policy* is any object with ``act(core, obs, mask) -> (actions, autopilot)``, actions int64 [E, U, 2] and
-autopilot bool [E, U] or None: the greedy learned agents (:class:`GreedyPolicy`, from :func:`load_policy`) and
+autopilot bool [E, U] or None: the greedy learned agents (:func:`load_policy`, e.g. skylane.agents.dqn.GreedyPolicy) and
 skylane.baselines' rules alike.
 
 Seed scheme: evaluation episodes are run in chunks of ``EVAL_BATCH`` env copies; chunk c of evaluation seed S
@@ -19,25 +19,18 @@ import math
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Protocol
+from typing import Any
 
 import numpy as np
 import torch
 
-from skylane.agents.checkpoint import (
-    CheckpointError,
-    architecture,
-    fingerprint,
-    load_checkpoint,
-    save_checkpoint,
-)
-from skylane.agents.learner import Learner
+from skylane.agents.algorithm import Policy, algorithm_module
+from skylane.agents.checkpoint import CheckpointError, fingerprint, load_checkpoint, save_checkpoint
 from skylane.config import SkylaneConfig, from_dict
 
 __all__ = [
     "EVAL_BATCH",
     "EvalResult",
-    "GreedyPolicy",
     "Policy",
     "evaluate",
     "evaluation_seed",
@@ -56,10 +49,6 @@ SUMMARY_KEYS = (
 )  # fmt: skip
 
 
-class Policy(Protocol):
-    def act(self, core: Any, obs: np.ndarray, mask: np.ndarray) -> tuple[np.ndarray, np.ndarray | None]: ...
-
-
 def evaluation_seed(seed: int, chunk: int) -> int:
     """The core's reset seed of evaluation chunk ``chunk`` of evaluation seed ``seed`` (>= 2**63, see
     above)."""
@@ -67,65 +56,34 @@ def evaluation_seed(seed: int, chunk: int) -> int:
     return int(word) | (1 << 63)
 
 
-class GreedyPolicy:
-    """A learned agent acting greedily (no exploration): the masked argmax of each branch of the online
-    net."""
-
-    def __init__(self, learner: Learner, config: SkylaneConfig):
-        self.learner = learner
-        self.config = config
-        self.obs_dim = learner.online.obs_dim
-        self.action_dims = learner.layout.action_dims
-
-    def act(self, core: Any, obs: np.ndarray, mask: np.ndarray) -> tuple[np.ndarray, None]:
-        n_envs, n_uavs = obs.shape[:2]
-        if obs.shape[2] != self.obs_dim or tuple(core.action_dims) != self.action_dims:
-            raise ValueError(
-                f"this agent was trained with obs_dim {self.obs_dim} and action dims {self.action_dims}; "
-                f"the scenario has {obs.shape[2]} and {tuple(core.action_dims)} "
-                "(n_rf and the observation settings must match)"
-            )
-        device = self.learner.device
-        obs_t = torch.from_numpy(obs.reshape(n_envs * n_uavs, -1)).to(device)
-        masks = self.learner.layout.branch_masks(
-            torch.from_numpy(mask.reshape(n_envs * n_uavs, -1)).to(device)
-        )
-        branch_actions = self.learner.greedy(obs_t, masks)
-        return self.learner.layout.to_env(branch_actions).cpu().numpy().reshape(n_envs, n_uavs, 2), None
-
-
-def save_policy(policy: GreedyPolicy, path: str | Path) -> Path:
-    """Write the greedy policy alone (the online network's weights, the config and architecture; no optimiser,
-    target net or replay: about 0.7 MB at the paper's sizes) in the checkpoint format, atomically.
+def save_policy(policy: Any, path: str | Path) -> Path:
+    """Write a learned greedy policy alone (DQN: the online network's weights, the config and architecture; no
+    optimiser, target net or replay: about 0.7 MB at the paper's sizes) in the checkpoint format, atomically.
 
     :func:`load_policy` reads it like a training checkpoint, so a finished sweep cell can be re-evaluated without
     retraining.
     """
-    arch = architecture(policy.config.agent, policy.obs_dim, policy.action_dims)
+    arch = policy.architecture
     state = {
         "architecture": arch,
         "architecture_fingerprint": fingerprint(arch),
         "config": policy.config.to_dict(),
-        "learner": {"online": policy.learner.online.state_dict()},
+        **policy.state_dict(),
     }
     return save_checkpoint(state, path)
 
 
-def load_policy(checkpoint_path: str | Path, device: str | torch.device = "cpu") -> GreedyPolicy:
+def load_policy(checkpoint_path: str | Path, device: str | torch.device = "cpu") -> Any:
     """The greedy policy of a training checkpoint or a :func:`save_policy` file (``policy.config`` is the config
-    it was trained under)."""
+    it was trained under), built by the module of its algorithm (skylane.agents.algorithm)."""
     state = load_checkpoint(checkpoint_path, map_location=device)
     config = from_dict(SkylaneConfig, state["config"])
-    arch = state["architecture"]
-    learner = Learner(config.agent, arch["obs_dim"], tuple(arch["action_dims"]), device)
     try:
-        learner.online.load_state_dict(state["learner"]["online"])
+        return algorithm_module(config.agent.algo).load_policy(state, config, device)
     except RuntimeError as err:
         raise CheckpointError(
-            f"{checkpoint_path}: weights do not fit the recorded architecture {arch}: {err}"
+            f"{checkpoint_path}: weights do not fit the recorded architecture {state['architecture']}: {err}"
         ) from err
-    learner.online.eval()
-    return GreedyPolicy(learner, config)
 
 
 @dataclass(frozen=True)

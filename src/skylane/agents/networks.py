@@ -6,7 +6,7 @@ Fig. 2, Section IV-C).
 One class covers every learner: BDQN / BDDQN use two branches of unequal sizes (5 transport meta-actions, n_rf
 candidate BSs); the DDQN baseline is the same network with a single branch over the 5 * n_rf joint actions,
 i.e. a plain dueling network (Wang et al. 2016). The network returns the raw streams; the dueling aggregation
-needs the action mask and lives in :mod:`skylane.agents.learner`.
+needs the action mask and lives in :mod:`skylane.agents.dqn`.
 """
 
 from __future__ import annotations

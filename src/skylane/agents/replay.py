@@ -7,14 +7,29 @@ true successor obs and mask (before any auto-reset), terminated and truncated ke
 
 from __future__ import annotations
 
+from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
 import torch
 
-from skylane.agents.learner import Batch
+__all__ = ["Batch", "ReplayBuffer"]
 
-__all__ = ["ReplayBuffer"]
+
+@dataclass
+class Batch:
+    """A minibatch of per-UAV transitions as tensors (see :class:`skylane.agents.replay.ReplayBuffer`)."""
+
+    obs: torch.Tensor  # float32 [B, obs_dim]
+    mask: torch.Tensor  # bool [B, n_tran + n_tele], the mask the action was chosen under
+    actions: torch.Tensor  # int64 [B, 2] (a_tran, a_tele)
+    r_tran: torch.Tensor  # float32 [B]
+    r_tele: torch.Tensor  # float32 [B]
+    next_obs: torch.Tensor  # float32 [B, obs_dim]
+    next_mask: torch.Tensor  # bool [B, n_tran + n_tele]
+    terminated: torch.Tensor  # bool [B]: collided; no bootstrap
+    truncated: torch.Tensor  # bool [B]: time limit; kept for analysis, bootstraps like a flying UAV
+
 
 _FIELDS = ("obs", "mask", "actions", "r_tran", "r_tele", "next_obs", "next_mask", "terminated", "truncated")
 

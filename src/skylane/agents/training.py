@@ -1,22 +1,21 @@
 """Training of skylane's learners on the batched env core (docs/MODEL.md section 7; the paper's Algorithm 1).
 
-One shared network acts for every UAV of every env copy (parameter sharing) and learns from one shared replay
-of per-UAV transitions. Per environment step (one slot of all ``agent.n_envs`` copies): act epsilon-greedily,
-step the core, store the live UAVs' transitions (with the true successor, before any auto-reset), then make
-``n_envs * updates_per_step`` gradient steps once ``learning_starts`` transitions are stored.
+The loop is the algorithm seam's (skylane.agents.algorithm): per environment step (one slot of all
+``agent.n_envs`` copies) the algorithm acts for every UAV of every copy, the core steps, the algorithm observes
+the result and makes the gradient steps it pays for (the DQN family, skylane.agents.dqn: epsilon-greedy actions
+of one shared network, one shared replay of the flying UAVs' transitions, ``n_envs * updates_per_step`` gradient
+steps once ``learning_starts`` transitions are stored).
 
-Outputs in ``out_dir``: ``metrics.csv`` (one row per training episode: its index, the global step, epsilon and
-docs/MODEL.md section 8's metrics), ``config.toml`` (the resolved config), ``tb/`` (TensorBoard, CleanRL-style tags)
-and ``checkpoint.pt``, rewritten atomically every ``checkpoint_every`` episodes and at the end. Resuming
-restores the weights, optimizer, replay, every generator (exploration, replay sampling, each env copy's), the
-env core's state and the counters, so on CPU a run interrupted at N episodes and resumed to 2N matches a
+Outputs in ``out_dir``: ``metrics.csv`` (one row per training episode: its index, the global step, the
+algorithm's own columns (DQN: epsilon) and docs/MODEL.md section 8's metrics), ``config.toml`` (the resolved
+config), ``tb/`` (TensorBoard, CleanRL-style tags) and ``checkpoint.pt``, rewritten atomically every
+``checkpoint_every`` episodes and at the end. Resuming restores the algorithm's state (weights, optimizer, replay,
+its generators), each env copy's generator, the env core's state and the counters, so on CPU a run interrupted at N episodes and resumed to 2N matches a
 straight 2N run bit for bit.
 
-Seeds: the env copies draw from ``SeedSequence(config.seed).spawn(n_envs)`` (the core's rule); the agent's two
-generators (exploration, replay sampling) from ``SeedSequence([config.seed, AGENT_STREAM]).spawn(2)``, which
-is independent of the env streams; the weights are initialised from ``torch.manual_seed(config.seed)`` in a
-forked torch generator (torch's global generator is left alone, and nothing else in training draws from
-torch).
+Seeds: the env copies draw from ``SeedSequence(config.seed).spawn(n_envs)`` (the core's rule); the algorithm
+seeds itself from ``config.seed`` on streams independent of the env's (skylane.agents.dqn.DQN says how), and
+torch's global generator is left alone.
 """
 
 from __future__ import annotations
@@ -34,9 +33,9 @@ from typing import Any
 import numpy as np
 import torch
 
+from skylane.agents.algorithm import Progress, make_algorithm
 from skylane.agents.checkpoint import (
     CheckpointError,
-    architecture,
     config_differences,
     fingerprint,
     from_safe,
@@ -44,16 +43,10 @@ from skylane.agents.checkpoint import (
     save_checkpoint,
     to_safe,
 )
-from skylane.agents.exploration import epsilon_greedy, linear_epsilon
-from skylane.agents.learner import Learner
-from skylane.agents.replay import ReplayBuffer
 from skylane.config import SkylaneConfig, atomic_write_text, save_config
 
-__all__ = ["AGENT_STREAM", "DeviceError", "TrainResult", "TrainingRun", "resolve_device", "train"]
+__all__ = ["DeviceError", "TrainResult", "TrainingRun", "resolve_device", "train"]
 
-AGENT_STREAM = (
-    0x5C1A_A6E7  # SeedSequence entropy word that separates the agent's generators from the env copies'
-)
 CHECKPOINT_FILE, METRICS_FILE, CONFIG_FILE, TENSORBOARD_DIR = (
     "checkpoint.pt",
     "metrics.csv",
@@ -94,10 +87,11 @@ def _resume_fingerprint(config: SkylaneConfig) -> dict[str, Any]:
 
 
 class TrainingRun:
-    """Everything that determines a training run's future: env core, learner, replay, generators, counters.
+    """Everything that determines a training run's future: the env core, the algorithm (skylane.agents.algorithm:
+    its parameters, replay, generators), the current observations and the counters.
 
-    ``planned_episodes`` sets the epsilon schedule: linear over the first ``eps_fraction`` of the run's
-    nominal ``planned_episodes * duration`` env-copy slots (docs/MODEL.md section 7), then constant.
+    ``planned_episodes`` sets the schedules' horizon (e.g. epsilon decays linearly over the first
+    ``eps_fraction`` of the run's nominal ``planned_episodes * duration`` env-copy slots, docs/MODEL.md section 7).
     """
 
     def __init__(
@@ -108,78 +102,36 @@ class TrainingRun:
         core_factory: CoreFactory | None = None,
     ):
         self.config = config
-        agent = config.agent
         self.device = torch.device(device)
-        self.core = (core_factory or _default_core)(config, agent.n_envs)
-        self.learner = Learner(agent, self.core.obs_dim, self.core.action_dims, self.device, seed=config.seed)
-        self.layout = self.learner.layout
-        explore_seq, replay_seq = np.random.SeedSequence([config.seed, AGENT_STREAM]).spawn(2)
-        self.rng = np.random.default_rng(explore_seq)
-        mask_dim = sum(self.core.action_dims)
-        self.replay = ReplayBuffer(
-            agent.buffer_size, self.core.obs_dim, mask_dim, np.random.default_rng(replay_seq)
-        )
+        self.core = (core_factory or _default_core)(config, config.agent.n_envs)
+        self.algorithm = make_algorithm(config, self.core.obs_dim, self.core.action_dims, self.device)
         self.obs, self.mask = self.core.reset(config.seed)
         self.planned_episodes = int(planned_episodes)
         self.episodes = 0  # finished training episodes (over all env copies)
         self.global_step = 0  # env-copy slots stepped
-        self.update_credit = 0.0  # gradient steps owed (updates_per_step may be fractional)
 
     @property
     def architecture(self) -> dict[str, Any]:
-        return architecture(self.config.agent, self.core.obs_dim, self.core.action_dims)
+        return self.algorithm.architecture
 
-    def epsilon(self) -> float:
-        agent = self.config.agent
-        horizon = self.planned_episodes * self.config.episode.duration
-        return linear_epsilon(self.global_step, horizon, agent.eps_start, agent.eps_end, agent.eps_fraction)
-
-    def act(self, epsilon: float) -> np.ndarray:
-        """Epsilon-greedy env actions [E, U, 2] for the current observations (one coin per branch per UAV)."""
-        n_envs, n_uavs = self.obs.shape[:2]
-        masks = self.layout.branch_masks(torch.from_numpy(self.mask.reshape(n_envs * n_uavs, -1)))
-        if epsilon < 1.0:
-            obs_t = torch.from_numpy(self.obs.reshape(n_envs * n_uavs, -1)).to(self.device)
-            greedy = self.learner.greedy(obs_t, masks.to(self.device)).cpu().numpy()
-        else:  # every branch explores anyway; the coins below are drawn all the same
-            greedy = np.zeros(masks.shape[:2], dtype=np.int64)
-        branch_actions = epsilon_greedy(greedy, masks.numpy(), epsilon, self.rng)
-        return self.layout.to_env(branch_actions).reshape(n_envs, n_uavs, 2)
+    def progress(self) -> Progress:
+        return Progress(self.global_step, self.planned_episodes * self.config.episode.duration)
 
     def step(self) -> tuple[list[dict[str, Any]], list[torch.Tensor]]:
         """One env step plus the gradient steps it pays for -> (rows of the episodes that ended, TD
         losses)."""
-        agent = self.config.agent
-        epsilon = self.epsilon()
-        actions = self.act(epsilon)
+        actions = self.algorithm.act(self.obs, self.mask, self.progress())
         res = self.core.step(actions)
-
-        live = res.valid.reshape(-1)
-        n_envs = self.obs.shape[0]
-
-        def per_uav(x: np.ndarray) -> np.ndarray:
-            return x.reshape(-1, *x.shape[2:])[live]
-
-        self.replay.add(
-            per_uav(self.obs), per_uav(self.mask), per_uav(actions), per_uav(res.r_tran), per_uav(res.r_tele),
-            per_uav(res.next_obs), per_uav(res.next_mask), per_uav(res.terminated), per_uav(res.truncated),
-        )  # fmt: skip
+        self.algorithm.observe(self.obs, self.mask, actions, res)
         self.obs, self.mask = res.obs, res.mask
-        self.global_step += n_envs
-
-        losses: list[torch.Tensor] = []
-        if len(self.replay) >= max(agent.learning_starts, agent.batch_size):
-            self.update_credit += n_envs * agent.updates_per_step
-            while self.update_credit >= 1.0:
-                losses.append(self.learner.update(self.replay.sample(agent.batch_size, self.device)))
-                self.update_credit -= 1.0
+        self.global_step += self.obs.shape[0]
+        losses = self.algorithm.update()
 
         rows = []
+        fields = self.algorithm.log_fields()
         for metrics in res.episodes:
             self.episodes += 1
-            rows.append(
-                {"episode": self.episodes, "global_step": self.global_step, "epsilon": epsilon, **metrics}
-            )
+            rows.append({"episode": self.episodes, "global_step": self.global_step, **fields, **metrics})
         return rows, losses
 
     def state_dict(self) -> dict[str, Any]:
@@ -190,16 +142,13 @@ class TrainingRun:
             "architecture_fingerprint": fingerprint(arch),
             "config": self.config.to_dict(),
             "config_fingerprint": fingerprint(_resume_fingerprint(self.config)),
-            "learner": self.learner.state_dict(),
-            "replay": self.replay.state_dict(),
-            "explore_rng": self.rng.bit_generator.state,
+            **self.algorithm.state_dict(),
             "core": to_safe(self.core.get_state()),
             "obs": torch.from_numpy(self.obs.copy()),
             "mask": torch.from_numpy(self.mask.copy()),
             "counters": {
                 "episodes": self.episodes,
                 "global_step": self.global_step,
-                "update_credit": self.update_credit,
                 "planned_episodes": self.planned_episodes,
             },
         }
@@ -215,14 +164,11 @@ class TrainingRun:
             stored["agent"] = {k: v for k, v in stored["agent"].items() if k != "device"}
             diffs = config_differences(stored, _resume_fingerprint(self.config))
             raise CheckpointError("the checkpoint was trained under another config: " + "; ".join(diffs))
-        self.learner.load_state_dict(state["learner"])
-        self.replay.load_state_dict(state["replay"])
-        self.rng.bit_generator.state = state["explore_rng"]
+        self.algorithm.load_state_dict(state)
         self.core.set_state(from_safe(state["core"]))
         self.obs, self.mask = state["obs"].numpy().copy(), state["mask"].numpy().copy()
         counters = state["counters"]
         self.episodes, self.global_step = int(counters["episodes"]), int(counters["global_step"])
-        self.update_credit = float(counters["update_credit"])
         self.planned_episodes = int(counters["planned_episodes"])
 
 
@@ -364,7 +310,7 @@ def train(
         tensorboard_dir=paths[TENSORBOARD_DIR],
         episodes=run.episodes,
         global_step=run.global_step,
-        updates=run.learner.updates,
+        updates=run.algorithm.updates,
         wall_s=wall,
         steps_per_s=(run.global_step - first_step) / wall if run.episodes > first_episode else 0.0,
     )
@@ -435,6 +381,7 @@ def _loop(
     saved_at = run.episodes
     start, first_step = time.perf_counter(), run.global_step
     bar = _ProgressBar(run.config.agent.algo, episodes, run.episodes, enabled=progress)
+    fields = list(run.algorithm.log_fields())  # the algorithm's own metrics.csv columns
 
     def log_losses() -> None:
         if writer is not None and pending:
@@ -471,13 +418,16 @@ def _loop(
                     writer.add_scalar("charts/comm_return", row["comm_return"], step)
                     writer.add_scalar("charts/ho_rate", row["ho_rate"], step)
                     writer.add_scalar("charts/collision_rate", row["collision_rate"], step)
-                    writer.add_scalar("charts/epsilon", row["epsilon"], step)
+                    for name in fields:  # the algorithm's own columns (DQN: charts/epsilon)
+                        writer.add_scalar(f"charts/{name}", row[name], step)
                     writer.add_scalar("charts/SPS", sps, step)
             bar.update(
                 len(rows),
                 f"tran {np.mean([r['transport_return'] for r in recent]):.2f}  "
                 f"comm {np.mean([r['comm_return'] for r in recent]):.2f}  "
-                f"ho {np.mean([r['ho_rate'] for r in recent]):.3f}  eps {rows[-1]['epsilon']:.2f}  {sps:.0f} sps",
+                f"ho {np.mean([r['ho_rate'] for r in recent]):.3f}  "
+                + "".join(f"{name} {rows[-1][name]:.2f}  " for name in fields)
+                + f"{sps:.0f} sps",
             )
             if run.episodes // checkpoint_every > saved_at // checkpoint_every:
                 checkpoint()

@@ -8,7 +8,8 @@ from typing import Any
 import numpy as np
 import torch
 
-from skylane.agents.learner import Batch, Learner
+from skylane.agents.dqn import Learner
+from skylane.agents.replay import Batch
 from skylane.config import AgentConfig
 
 __all__ = ["measure_learner", "synthetic_batches"]

@@ -83,7 +83,7 @@ def sweep_command(
     algo: Annotated[
         list[str] | None,
         typer.Option(
-            help=f"algorithm (repeatable): {', '.join(LEARNERS + POLICIES)}; a baseline may name its transport rule "
+            help=f"algorithm (repeatable): {', '.join((*LEARNERS, *POLICIES))}; a baseline may name its transport rule "
             f"({'|'.join(TRANSPORTS)}), e.g. a3@vmax (the autopilot at v_max)"
         ),
     ] = None,

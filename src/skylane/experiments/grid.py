@@ -39,7 +39,7 @@ __all__ = [
 ]
 
 BASELINES = POLICIES
-ALGOS = LEARNERS + BASELINES  # a baseline may also name its transport rule: "a3@vmax"
+ALGOS = (*LEARNERS, *BASELINES)  # a baseline may also name its transport rule: "a3@vmax"
 
 
 def is_baseline(algo: str) -> bool:

@@ -1,8 +1,9 @@
-"""BDQN, BDDQN and DDQN in one small learner (docs/MODEL.md section 7; the paper's Eqs. 15-16, Algorithm 1).
+"""The DQN family: BDQN, BDDQN and DDQN (docs/MODEL.md section 7; the paper's Eqs. 15-16, Algorithm 1).
 
 Read top to bottom: the masked building blocks (argmax, dueling aggregation, per-branch gather), the target of
-Eq. 16 and the per-branch loss, then :class:`Learner`, whose :meth:`Learner.update` is sample -> target ->
-loss -> step on one screen.
+Eq. 16 and the per-branch loss, the action layout, then :class:`Learner`, whose :meth:`Learner.update` is
+target -> loss -> step on one screen, and :class:`DQN`, the algorithm the training loop drives
+(skylane.agents.algorithm: epsilon-greedy ``act``, replay ``observe``, ``update``), with its greedy policy.
 
 The three algorithms differ in two switches only:
 
@@ -28,19 +29,31 @@ import numpy as np
 import torch
 import torch.nn.functional as F
 
+from skylane.agents.algorithm import Progress
+from skylane.agents.exploration import epsilon_greedy, linear_epsilon
 from skylane.agents.networks import BranchingDuelingNet
-from skylane.config import AgentConfig
+from skylane.agents.replay import Batch, ReplayBuffer
+from skylane.config import AgentConfig, SkylaneConfig
 
 __all__ = [
+    "AGENT_STREAM",
+    "DQN",
     "ActionLayout",
-    "Batch",
+    "GreedyPolicy",
     "Learner",
+    "architecture",
     "branch_td_loss",
     "branching_target",
     "dueling_aggregate",
     "gather_branches",
+    "load_policy",
+    "make",
     "masked_argmax",
 ]
+
+AGENT_STREAM = (
+    0x5C1A_A6E7  # SeedSequence entropy word that separates the agent's generators from the env copies'
+)
 
 Array = Any  # a numpy array or a torch tensor (ActionLayout's action conversions accept either)
 
@@ -171,21 +184,6 @@ class ActionLayout:
         if isinstance(joint, torch.Tensor):
             return torch.stack(parts, dim=1)
         return np.stack(parts, axis=1)
-
-
-@dataclass
-class Batch:
-    """A minibatch of per-UAV transitions as tensors (see :class:`skylane.agents.replay.ReplayBuffer`)."""
-
-    obs: torch.Tensor  # float32 [B, obs_dim]
-    mask: torch.Tensor  # bool [B, n_tran + n_tele], the mask the action was chosen under
-    actions: torch.Tensor  # int64 [B, 2] (a_tran, a_tele)
-    r_tran: torch.Tensor  # float32 [B]
-    r_tele: torch.Tensor  # float32 [B]
-    next_obs: torch.Tensor  # float32 [B, obs_dim]
-    next_mask: torch.Tensor  # bool [B, n_tran + n_tele]
-    terminated: torch.Tensor  # bool [B]: collided; no bootstrap
-    truncated: torch.Tensor  # bool [B]: time limit; kept for analysis, bootstraps like a flying UAV
 
 
 def _flatten_parameters(module: torch.nn.Module) -> torch.nn.Parameter:
@@ -345,3 +343,173 @@ class Learner:
         # a copy: torch may keep the given moment tensors, which must not be shared with another learner
         self.optimizer.load_state_dict(copy.deepcopy(state["optimizer"]))
         self.updates = int(state["updates"])
+
+
+def architecture(agent: AgentConfig, obs_dim: int, action_dims: tuple[int, int]) -> dict[str, Any]:
+    """What fixes the network's parameter shapes and meaning, as checkpoints record it."""
+    arch = {
+        "algo": agent.algo,
+        "obs_dim": int(obs_dim),
+        "action_dims": [int(n) for n in action_dims],
+        "hidden": [int(h) for h in agent.hidden],
+        "value_hidden": int(agent.value_hidden),
+        "advantage_hidden": int(agent.advantage_hidden),
+        "dueling": agent.dueling,
+    }
+    if (
+        agent.value_streams != "shared"
+    ):  # recorded only where it differs, so older checkpoints keep their record
+        arch["value_streams"] = agent.value_streams
+    return arch
+
+
+class GreedyPolicy:
+    """A learned agent acting greedily (no exploration): the masked argmax of each branch of the online
+    net."""
+
+    def __init__(self, learner: Learner, config: SkylaneConfig):
+        self.learner = learner
+        self.config = config
+        self.obs_dim = learner.online.obs_dim
+        self.action_dims = learner.layout.action_dims
+
+    @property
+    def architecture(self) -> dict[str, Any]:
+        return architecture(self.config.agent, self.obs_dim, self.action_dims)
+
+    def act(self, core: Any, obs: np.ndarray, mask: np.ndarray) -> tuple[np.ndarray, None]:
+        n_envs, n_uavs = obs.shape[:2]
+        if obs.shape[2] != self.obs_dim or tuple(core.action_dims) != self.action_dims:
+            raise ValueError(
+                f"this agent was trained with obs_dim {self.obs_dim} and action dims {self.action_dims}; "
+                f"the scenario has {obs.shape[2]} and {tuple(core.action_dims)} "
+                "(n_rf and the observation settings must match)"
+            )
+        device = self.learner.device
+        obs_t = torch.from_numpy(obs.reshape(n_envs * n_uavs, -1)).to(device)
+        masks = self.learner.layout.branch_masks(
+            torch.from_numpy(mask.reshape(n_envs * n_uavs, -1)).to(device)
+        )
+        branch_actions = self.learner.greedy(obs_t, masks)
+        return self.learner.layout.to_env(branch_actions).cpu().numpy().reshape(n_envs, n_uavs, 2), None
+
+    def state_dict(self) -> dict[str, Any]:
+        """The online network alone (no optimiser, target net or replay): what acting needs."""
+        return {"learner": {"online": self.learner.online.state_dict()}}
+
+
+class DQN:
+    """The algorithm seam's DQN family (skylane.agents.algorithm.Algorithm), Algorithm 1 of the paper: one shared
+    :class:`Learner` for every UAV, epsilon-greedy actions (one coin per branch), one shared replay of the flying
+    UAVs' transitions, and ``n_envs * updates_per_step`` gradient steps per env step once ``learning_starts``
+    transitions are stored.
+
+    Seeds: the weights from ``torch.manual_seed(config.seed)`` in a forked torch generator; exploration and replay
+    sampling from ``SeedSequence([config.seed, AGENT_STREAM]).spawn(2)``, independent of the env copies' streams.
+    """
+
+    def __init__(
+        self,
+        config: SkylaneConfig,
+        obs_dim: int,
+        action_dims: tuple[int, int],
+        device: str | torch.device = "cpu",
+    ):
+        agent = self.agent = config.agent
+        self.config = config
+        self.device = torch.device(device)
+        self.learner = Learner(agent, obs_dim, action_dims, self.device, seed=config.seed)
+        self.layout = self.learner.layout
+        explore_seq, replay_seq = np.random.SeedSequence([config.seed, AGENT_STREAM]).spawn(2)
+        self.rng = np.random.default_rng(explore_seq)
+        self.replay = ReplayBuffer(
+            agent.buffer_size, obs_dim, sum(action_dims), np.random.default_rng(replay_seq)
+        )
+        self.epsilon = agent.eps_start
+        self.update_credit = 0.0  # gradient steps owed (updates_per_step may be fractional)
+
+    @property
+    def updates(self) -> int:
+        return self.learner.updates
+
+    @property
+    def architecture(self) -> dict[str, Any]:
+        return architecture(self.agent, self.learner.online.obs_dim, self.layout.action_dims)
+
+    def act(self, obs: np.ndarray, mask: np.ndarray, progress: Progress) -> np.ndarray:
+        """Epsilon-greedy env actions [E, U, 2] (one coin per branch per UAV), epsilon on the linear schedule."""
+        agent = self.agent
+        self.epsilon = epsilon = linear_epsilon(
+            progress.step, progress.horizon, agent.eps_start, agent.eps_end, agent.eps_fraction
+        )
+        n_envs, n_uavs = obs.shape[:2]
+        masks = self.layout.branch_masks(torch.from_numpy(mask.reshape(n_envs * n_uavs, -1)))
+        if epsilon < 1.0:
+            obs_t = torch.from_numpy(obs.reshape(n_envs * n_uavs, -1)).to(self.device)
+            greedy = self.learner.greedy(obs_t, masks.to(self.device)).cpu().numpy()
+        else:  # every branch explores anyway; the coins below are drawn all the same
+            greedy = np.zeros(masks.shape[:2], dtype=np.int64)
+        branch_actions = epsilon_greedy(greedy, masks.numpy(), epsilon, self.rng)
+        return self.layout.to_env(branch_actions).reshape(n_envs, n_uavs, 2)
+
+    def observe(self, obs: np.ndarray, mask: np.ndarray, actions: np.ndarray, result: Any) -> None:
+        """Store the flying UAVs' transitions, with the true successor (before any auto-reset)."""
+        flying = result.valid.reshape(-1)
+
+        def per_uav(x: np.ndarray) -> np.ndarray:
+            return x.reshape(-1, *x.shape[2:])[flying]
+
+        self.replay.add(
+            per_uav(obs), per_uav(mask), per_uav(actions), per_uav(result.r_tran), per_uav(result.r_tele),
+            per_uav(result.next_obs), per_uav(result.next_mask), per_uav(result.terminated),
+            per_uav(result.truncated),
+        )  # fmt: skip
+        if len(self.replay) >= max(self.agent.learning_starts, self.agent.batch_size):
+            self.update_credit += obs.shape[0] * self.agent.updates_per_step
+
+    def update(self) -> list[torch.Tensor]:
+        losses = []
+        while self.update_credit >= 1.0:
+            losses.append(self.learner.update(self.replay.sample(self.agent.batch_size, self.device)))
+            self.update_credit -= 1.0
+        return losses
+
+    def log_fields(self) -> dict[str, float]:
+        return {"epsilon": self.epsilon}
+
+    def policy(self) -> GreedyPolicy:
+        return GreedyPolicy(self.learner, self.config)
+
+    def state_dict(self) -> dict[str, Any]:
+        return {
+            "learner": self.learner.state_dict(),
+            "replay": self.replay.state_dict(),
+            "explore_rng": self.rng.bit_generator.state,
+            "update_credit": self.update_credit,
+        }
+
+    def load_state_dict(self, state: dict[str, Any]) -> None:
+        self.learner.load_state_dict(state["learner"])
+        self.replay.load_state_dict(state["replay"])
+        self.rng.bit_generator.state = state["explore_rng"]
+        # checkpoints written before the algorithm seam keep the credit among the run's counters
+        credit = state["update_credit"] if "update_credit" in state else state["counters"]["update_credit"]
+        self.update_credit = float(credit)
+
+
+def make(
+    config: SkylaneConfig, obs_dim: int, action_dims: tuple[int, int], device: str | torch.device = "cpu"
+) -> DQN:
+    return DQN(config, obs_dim, action_dims, device)
+
+
+def load_policy(
+    state: dict[str, Any], config: SkylaneConfig, device: str | torch.device = "cpu"
+) -> GreedyPolicy:
+    """The greedy policy of a checkpoint's (or a policy file's) online network; RuntimeError where the weights do
+    not fit the recorded architecture."""
+    arch = state["architecture"]
+    learner = Learner(config.agent, arch["obs_dim"], tuple(arch["action_dims"]), device)
+    learner.online.load_state_dict(state["learner"]["online"])
+    learner.online.eval()
+    return GreedyPolicy(learner, config)

@@ -12,9 +12,8 @@ import numpy as np
 import pytest
 import torch
 
-from skylane.agents.learner import (
+from skylane.agents.dqn import (
     ActionLayout,
-    Batch,
     Learner,
     branch_td_loss,
     branching_target,
@@ -23,6 +22,7 @@ from skylane.agents.learner import (
     masked_argmax,
 )
 from skylane.agents.networks import BranchingDuelingNet
+from skylane.agents.replay import Batch
 from skylane.config import AgentConfig, ConfigError
 
 T, F = True, False
