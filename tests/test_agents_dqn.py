@@ -23,15 +23,17 @@ from skylane.agents.dqn import (
 )
 from skylane.agents.networks import BranchingDuelingNet
 from skylane.agents.replay import Batch
-from skylane.config import AgentConfig, ConfigError
+from skylane.config import AgentConfig, ConfigError, DQNConfig
 
 T, F = True, False
 OBS_DIM = 4
 DIMS = (5, 3)  # 5 transport meta-actions, n_rf = 3 candidate BSs: unequal branch sizes
 
 
-def agent(**kw) -> AgentConfig:
-    return dataclasses.replace(AgentConfig(), hidden=(8, 8), value_hidden=4, advantage_hidden=4, **kw)
+def agent(algo: str = "bddqn", **kw) -> AgentConfig:
+    """A small net; ``kw`` are [agent.dqn] hyperparameters."""
+    dqn = dataclasses.replace(DQNConfig(), hidden=(8, 8), value_hidden=4, advantage_hidden=4, **kw)
+    return AgentConfig(algo=algo, dqn=dqn)
 
 
 def set_constant(net: BranchingDuelingNet, value, *advantages: list[float]) -> None:

@@ -32,8 +32,13 @@ SUMMARY = (
 
 
 def scenario(**overrides) -> SkylaneConfig:
-    base = {"episode.duration": 4, "bs.n_bs": 8, "agent.learning_starts": 10, "agent.buffer_size": 200}
-    base |= {"agent.hidden": [16, 16], "agent.value_hidden": 8, "agent.advantage_hidden": 8}
+    base = {
+        "episode.duration": 4,
+        "bs.n_bs": 8,
+        "agent.dqn.learning_starts": 10,
+        "agent.dqn.buffer_size": 200,
+    }
+    base |= {"agent.dqn.hidden": [16, 16], "agent.dqn.value_hidden": 8, "agent.dqn.advantage_hidden": 8}
     return with_overrides(SkylaneConfig(), base | overrides)
 
 

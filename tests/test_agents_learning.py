@@ -18,8 +18,8 @@ def test_bddqn_greedy_policy_beats_random(tmp_path):
         SkylaneConfig(),
         {
             "episode.duration": 20,
-            "agent.learning_starts": 200,
-            "agent.target_update": 200,
+            "agent.dqn.learning_starts": 200,
+            "agent.dqn.target_update": 200,
             "agent.device": "cpu",
         },
     )

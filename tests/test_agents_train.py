@@ -22,13 +22,13 @@ def small_config(**overrides) -> SkylaneConfig:
         "episode.duration": 5,
         "bs.n_bs": 8,
         "agent.n_envs": 2,
-        "agent.updates_per_step": 0.55,
-        "agent.learning_starts": 10,
-        "agent.buffer_size": 300,
-        "agent.hidden": [32, 32],
-        "agent.value_hidden": 16,
-        "agent.advantage_hidden": 16,
-        "agent.target_update": 7,
+        "agent.dqn.updates_per_step": 0.55,
+        "agent.dqn.learning_starts": 10,
+        "agent.dqn.buffer_size": 300,
+        "agent.dqn.hidden": [32, 32],
+        "agent.dqn.value_hidden": 16,
+        "agent.dqn.advantage_hidden": 16,
+        "agent.dqn.target_update": 7,
         "agent.device": "cpu",
     }
     base.update(overrides)
@@ -118,10 +118,10 @@ def test_resume_of_a_finished_run_does_nothing(straight, tmp_path):
 def test_resume_under_another_config_is_a_clear_error(straight, tmp_path):
     out = tmp_path / "copy"
     shutil.copytree(straight.out_dir, out)
-    with pytest.raises(CheckpointError, match=r"agent\.lr: checkpoint 0\.0005, now 0\.001"):
-        train(small_config(**{"agent.lr": 1e-3}), EPISODES + 2, out, resume=True, progress=False)
+    with pytest.raises(CheckpointError, match=r"agent\.dqn\.lr: checkpoint 0\.0005, now 0\.001"):
+        train(small_config(**{"agent.dqn.lr": 1e-3}), EPISODES + 2, out, resume=True, progress=False)
     with pytest.raises(CheckpointError, match="network"):
-        train(small_config(**{"agent.hidden": [16, 16]}), EPISODES + 2, out, resume=True, progress=False)
+        train(small_config(**{"agent.dqn.hidden": [16, 16]}), EPISODES + 2, out, resume=True, progress=False)
 
 
 def test_an_existing_run_needs_resume(straight):

@@ -27,7 +27,7 @@ def test_defaults_are_spec_defaults():
     assert cfg.association.n_rf == 5 and cfg.association.quota == 5 and cfg.association.gamma_th_db == -10.0
     assert (cfg.reward.w1, cfg.reward.w2, cfg.reward.w3) == (0.3, 0.7, 1.0)
     assert cfg.episode.duration == 40 and cfg.episode.simulation_frequency == 15
-    assert (cfg.agent.lr, cfg.agent.gamma, cfg.agent.batch_size) == (5e-4, 0.8, 32)
+    assert (cfg.agent.dqn.lr, cfg.agent.dqn.gamma, cfg.agent.dqn.batch_size) == (5e-4, 0.8, 32)
 
 
 def test_toml_round_trip(tmp_path):
@@ -38,7 +38,7 @@ def test_toml_round_trip(tmp_path):
             "bs.layout": "fixed",
             "bs.positions_m": [[float(i), 10.0] for i in range(7)],
             "highway.lane_altitudes_m": [60.0, 70.0, 80.0, 90.0, 100.0],
-            "agent.dueling": "mean",
+            "agent.dqn.dueling": "mean",
         },
     )
     path = save_config(cfg, tmp_path / "cfg.toml")
@@ -64,8 +64,8 @@ def test_partial_file_takes_defaults(tmp_path):
         ("[radio]\nfc_ghz = 'high'\n", "radio.fc_ghz", "finite number"),  # wrong type
         ("[uavs]\nn_uavs = 2.5\n", "uavs.n_uavs", "integer"),  # float for an int
         ("[radio]\nnoise = 1\n", "radio.noise", "true or false"),  # int for a bool
-        ("[agent]\ngamma = 1.5\n", "agent.gamma", "[0.0, 1.0]"),
-        ("[agent]\nlr = 0.0\n", "agent.lr", "(0.0, 1.0]"),  # open lower bound
+        ("[agent]\ngamma = 1.5\n", "agent.dqn.gamma", "[0.0, 1.0]"),
+        ("[agent]\nlr = 0.0\n", "agent.dqn.lr", "(0.0, 1.0]"),  # open lower bound
         ("[uavs]\ntarget_speeds = [10.0, 5.0]\n", "uavs.target_speeds", "increasing"),
         ("[highway]\nlane_altitudes_m = [100.0, 90.0]\n", "highway.lane_altitudes_m", "lanes_count = 5"),
         (
@@ -108,3 +108,43 @@ def test_unparseable_toml(tmp_path):
 def test_override_of_unknown_path():
     with pytest.raises(ConfigError, match="known"):
         with_overrides(SkylaneConfig(), {"nosuch.field": 1})
+
+
+def test_the_flat_agent_layout_of_before_agent_dqn_still_reads(tmp_path):
+    """[agent] lr = ... (the layout before [agent.dqn]) in files, dicts, dotted overrides and old checkpoints."""
+    from skylane.config import from_dict, with_table
+
+    nested = with_overrides(SkylaneConfig(), {"agent.dqn.lr": 1e-3, "agent.dqn.hidden": [64]})
+    assert with_overrides(SkylaneConfig(), {"agent.lr": 1e-3, "agent.hidden": [64]}) == nested
+    assert with_table(SkylaneConfig(), {"agent": {"lr": 1e-3, "hidden": [64]}}) == nested
+    path = tmp_path / "old.toml"
+    path.write_text("[agent]\nalgo = 'bdqn'\nlr = 0.001\nhidden = [64]\n")
+    old = load_config(path)
+    assert old.agent.algo == "bdqn" and old.agent.dqn.lr == 1e-3 and old.agent.dqn.hidden == (64,)
+    # a flat key given over a table (a variant's override merged into a resolved config) wins
+    merged = from_dict(SkylaneConfig, {"agent": {"dqn": {"gamma": 0.8}, "gamma": 0.95}})
+    assert merged.agent.dqn.gamma == 0.95
+    # a bad value is named by its canonical path
+    with pytest.raises(ConfigError, match=r"agent\.dqn\.lr"):
+        path.write_text("[agent]\nlr = -1.0\n")
+        load_config(path)
+
+
+def test_cell_keys_are_taken_in_the_flat_agent_layout():
+    """Cell keys and resume fingerprints hash identity_dict(), whose agent table keeps the layout of before
+    [agent.dqn], so results recorded before it keep their keys."""
+    identity = SkylaneConfig().identity_dict()["agent"]
+    assert "dqn" not in identity and identity["lr"] == 5e-4 and identity["algo"] == "bddqn"
+    assert SkylaneConfig().to_dict()["agent"]["dqn"]["lr"] == 5e-4
+
+
+def test_committed_results_keep_their_cell_keys():
+    """Every cell of the committed full reproduction, computed by today's code, has the key it was stored under."""
+    from pathlib import Path
+
+    from skylane.experiments.reproduce import FULL, reproduce_cells
+
+    folder = Path(__file__).resolve().parents[1] / "docs" / "results" / "full" / "cells"
+    if not folder.is_dir():
+        pytest.skip("docs/results/full is not in this checkout")
+    assert {f"{c.label}-{c.key}" for c in reproduce_cells(FULL)} == {p.name for p in folder.iterdir()}

@@ -43,7 +43,7 @@ def test_key_is_stable_and_sensitive_to_everything_that_matters(monkeypatch):
         Cell("bddqn", 10.0, 15, 1, 100, 20),
         Cell("bddqn", 10.0, 15, 0, 101, 20),
         Cell("bddqn", 10.0, 15, 0, 100, 21),
-        Cell("bddqn", 10.0, 15, 0, 100, 20, with_overrides(SkylaneConfig(), {"agent.lr": 1e-3})),
+        Cell("bddqn", 10.0, 15, 0, 100, 20, with_overrides(SkylaneConfig(), {"agent.dqn.lr": 1e-3})),
     ]
     assert cell.key not in {c.key for c in others}
     key = cell.key
@@ -87,7 +87,7 @@ def test_load_grid_from_toml(tmp_path):
     )
     spec = load_grid(tmp_path / "grid.toml")
     assert spec.seeds == (0, 1) and spec.target_speeds == (10.0, 20.0) and spec.episodes == 12
-    assert spec.base.uavs.n_uavs == 3 and spec.base.agent.lr == 0.001
+    assert spec.base.uavs.n_uavs == 3 and spec.base.agent.dqn.lr == 0.001
     assert len(spec.cells()) == 2 * 2 * 1 * 2
     assert spec.replace(seeds=None, episodes=3).episodes == 3  # unset CLI flags keep the file's values
 
@@ -98,7 +98,7 @@ def test_load_grid_from_toml(tmp_path):
         ("[grid]\nalgo = ['bddqn']\n", "unknown \\[grid\\] key"),
         ("[gird]\n", "unknown table"),
         ("[grid]\nalgos = ['ppo']\n", "unknown"),
-        ("[config.agent]\nlr = -1\n", "agent.lr"),
+        ("[config.agent]\nlr = -1\n", "agent.dqn.lr"),
     ],
 )
 def test_load_grid_rejects_typos_and_bad_values(tmp_path, text, match):

@@ -176,7 +176,7 @@ def test_sweep_command_dry_run_and_bad_input(tmp_path):
 
 
 TINY = with_overrides(
-    SkylaneConfig(), {"episode.duration": 8, "agent.learning_starts": 40, "agent.buffer_size": 500}
+    SkylaneConfig(), {"episode.duration": 8, "agent.dqn.learning_starts": 40, "agent.dqn.buffer_size": 500}
 )
 # bddqn and sdb run the real train-then-evaluate cell; ddqn raises inside its worker (experiments_fakes)
 TINY_GRID = GridSpec(algos=("bddqn", "sdb", "ddqn"), seeds=(0,), episodes=3, eval_episodes=2, base=TINY)

@@ -25,8 +25,8 @@ from skylane.experiments.grid import GridSpec, load_grid
 from skylane.experiments.store import FolderLocked, ResultStore
 from skylane.experiments.sweep import run_sweep
 
-TINY = {"episode.duration": 4, "bs.n_bs": 6, "agent.learning_starts": 8, "agent.buffer_size": 100}
-TINY |= {"agent.hidden": [8, 8], "agent.value_hidden": 4, "agent.advantage_hidden": 4}
+TINY = {"episode.duration": 4, "bs.n_bs": 6, "agent.dqn.learning_starts": 8, "agent.dqn.buffer_size": 100}
+TINY |= {"agent.dqn.hidden": [8, 8], "agent.dqn.value_hidden": 4, "agent.dqn.advantage_hidden": 4}
 
 
 def tiny() -> SkylaneConfig:
@@ -84,7 +84,7 @@ def test_a_target_speed_off_the_set_points_is_refused(speed):
 def test_an_empty_trunk_is_refused_at_load_time(tmp_path):
     path = tmp_path / "c.toml"
     path.write_text("[agent]\nhidden = []\n")
-    with pytest.raises(ConfigError, match=r"agent.hidden"):
+    with pytest.raises(ConfigError, match=r"agent.dqn.hidden"):
         load_config(path)
 
 

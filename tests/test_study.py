@@ -31,18 +31,20 @@ def test_every_shipped_variant_is_a_valid_config():
     )
     assert variants["paper"].config() == variants["paper"].config(None) and not variants["paper"].overrides
     assert variants["stable"].config().association.candidate_order == "stable"
-    assert variants["split"].config().agent.value_streams == "per_branch"
+    assert variants["split"].config().agent.dqn.value_streams == "per_branch"
 
 
 def test_a_users_variants_extend_and_replace_skylanes(tmp_path):
     path = tmp_path / "mine.toml"
-    path.write_text('[stable]\ndoc = "mine"\nconfig.agent.gamma = 0.9\n\n[fast]\nconfig.agent.lr = 1e-3\n')
+    path.write_text(
+        '[stable]\ndoc = "mine"\nconfig.agent.dqn.gamma = 0.9\n\n[fast]\nconfig.agent.dqn.lr = 1e-3\n'
+    )
     variants = load_variants(path)
-    assert variants["stable"].doc == "mine" and variants["stable"].config().agent.gamma == 0.9
+    assert variants["stable"].doc == "mine" and variants["stable"].config().agent.dqn.gamma == 0.9
     assert variants["stable"].config().association.candidate_order == "wr"  # replaced, not merged
-    assert variants["fast"].describe() == "agent.lr = 0.001"
-    path.write_text("[bad]\nconfig.agent.gamma = 2.0\n")
-    with pytest.raises(ValueError, match=r"variant 'bad'.*agent.gamma"):
+    assert variants["fast"].describe() == "agent.dqn.lr = 0.001"
+    path.write_text("[bad]\nconfig.agent.dqn.gamma = 2.0\n")
+    with pytest.raises(ValueError, match=r"variant 'bad'.*agent.dqn.gamma"):
         load_variants(path)
     path.write_text("[bad]\ngamma = 0.9\n")
     with pytest.raises(ValueError, match="'doc' and 'config' only"):

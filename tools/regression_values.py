@@ -35,7 +35,12 @@ from skylane.baselines import make_policy
 from skylane.config import SkylaneConfig, with_overrides
 
 EVAL_EPISODES = 16
-SHORT = {"episode.duration": 20, "bs.n_bs": 10, "agent.learning_starts": 200, "agent.buffer_size": 5000}
+SHORT = {
+    "episode.duration": 20,
+    "bs.n_bs": 10,
+    "agent.dqn.learning_starts": 200,
+    "agent.dqn.buffer_size": 5000,
+}
 
 
 def _summary(rows: list[dict[str, Any]]) -> dict[str, float]:
@@ -69,13 +74,13 @@ def portable_values() -> dict[str, Any]:
         for name in ("sdb", "a3@vmax")
     }
     random_actions = with_overrides(
-        base, {"agent.eps_start": 1.0, "agent.eps_end": 1.0, "agent.algo": "bddqn"}
+        base, {"agent.dqn.eps_start": 1.0, "agent.dqn.eps_end": 1.0, "agent.algo": "bddqn"}
     )
     return {"rules": rules, "bddqn_random_actions": _training(random_actions, 15, greedy_eval=False)}
 
 
 def same_cpu_values() -> dict[str, Any]:
-    base = with_overrides(SkylaneConfig(), {**SHORT, "agent.algo": "bdqn", "agent.eps_fraction": 0.5})
+    base = with_overrides(SkylaneConfig(), {**SHORT, "agent.algo": "bdqn", "agent.dqn.eps_fraction": 0.5})
     return {"bdqn_epsilon_greedy": _training(base, 20, greedy_eval=True)}
 
 

@@ -20,7 +20,7 @@ from typing import Any
 
 import tomli_w
 
-from skylane.registry import LEARNERS, SCENARIOS
+from skylane.registry import HANDOVER_COSTS, LEARNERS, SCENARIOS
 from skylane.validation import ConfigError, _Section, param
 
 if sys.version_info >= (3, 11):
@@ -34,6 +34,7 @@ __all__ = [
     "AssociationConfig",
     "BaseStationConfig",
     "ConfigError",
+    "DQNConfig",
     "EpisodeConfig",
     "HighwayConfig",
     "ObservationConfig",
@@ -231,7 +232,7 @@ class RewardConfig(_Section):
     sir_ref_db: float = param(5.0, lo=-50.0, hi=50.0, doc="SIR at which the normalised rate R~ reaches 1, dB")
     handover_cost: str = param(
         "cumulative",
-        choices=("cumulative", "per_event"),
+        choices=HANDOVER_COSTS,
         option=True,
         doc="what r_tele charges for handovers: cumulative (Eq. 14, R~ (1 - min(1, H / t))) or per_event "
         "(R~ (1 - c eta), c = handover_penalty, only in the slot of a handover); metrics always use Eq. 14",
@@ -279,10 +280,10 @@ class ObservationConfig(_Section):
 
 
 @dataclass(frozen=True)
-class AgentConfig(_Section):
-    """Learner hyperparameters (docs/MODEL.md section 7; the paper's Adam lr, gamma and batch, the rest documented)."""
+class DQNConfig(_Section):
+    """The DQN family's hyperparameters, ``[agent.dqn]`` (docs/MODEL.md section 7; the paper's Adam lr, gamma and
+    batch, the rest documented), read by skylane.agents.dqn."""
 
-    algo: str = param("bddqn", choices=tuple(LEARNERS), doc="the learner (skylane.registry.LEARNERS)")
     lr: float = param(5e-4, lo=0.0, lo_open=True, hi=1.0, doc="Adam learning rate")
     gamma: float = param(0.8, lo=0.0, hi=1.0, doc="discount factor")
     batch_size: int = param(32, lo=1, hi=65536, doc="minibatch size")
@@ -313,8 +314,6 @@ class AgentConfig(_Section):
         option=True,
         doc="shared: one V(s) for every branch (the paper, Eq. 15); per_branch: a V_d(s) per branch",
     )
-    n_envs: int = param(1, lo=1, hi=65536, doc="environment copies used for training")
-    device: str = param("auto", choices=("auto", "cpu", "cuda"), doc="torch device")
 
     def _check(self) -> None:
         if not self.hidden:
@@ -325,6 +324,40 @@ class AgentConfig(_Section):
             raise ConfigError(
                 "branch_rewards", "split", "'sum', or 'split' together with value_streams = 'per_branch'"
             )
+
+
+@dataclass(frozen=True)
+class AgentConfig(_Section):
+    """The learner (skylane.registry.LEARNERS), where it trains, and its hyperparameters, one table per algorithm
+    family (``[agent.dqn]``).
+
+    Before the tables, the DQN hyperparameters sat in ``[agent]`` itself (``agent.lr``): that spelling is still
+    read (files, dicts, dotted overrides) and means ``agent.dqn.lr``; cell keys and resume fingerprints are taken
+    in that flat layout (:meth:`identity_dict`), so results recorded before the tables keep their keys.
+    """
+
+    algo: str = param("bddqn", choices=tuple(LEARNERS), doc="the learner (skylane.registry.LEARNERS)")
+    n_envs: int = param(1, lo=1, hi=65536, doc="environment copies used for training")
+    device: str = param("auto", choices=("auto", "cpu", "cuda"), doc="torch device")
+    dqn: DQNConfig = field(default_factory=DQNConfig)
+
+    @classmethod
+    def _legacy(cls, data: Mapping[str, Any]) -> dict[str, Any]:
+        """``[agent] lr = ...`` (the flat layout) as ``[agent.dqn] lr = ...``; a flat key is applied over the table."""
+        names = {f.name for f in dataclasses.fields(DQNConfig)}
+        flat = {k: v for k, v in data.items() if k in names}
+        if not flat:
+            return dict(data)
+        out = {k: v for k, v in data.items() if k not in names}
+        dqn = out.get("dqn", {})
+        out["dqn"] = {**dqn, **flat} if isinstance(dqn, Mapping) else dqn
+        return out
+
+    def identity_dict(self) -> dict[str, Any]:
+        """The flat layout of the agent table from before ``[agent.dqn]`` (the DQN keys beside ``algo``), so that
+        cell keys and checkpoint fingerprints do not change with the layout."""
+        out = super().identity_dict()
+        return {**{k: v for k, v in out.items() if k != "dqn"}, **out["dqn"]}
 
 
 @dataclass(frozen=True)
@@ -376,6 +409,8 @@ def from_dict(cls: type, data: Mapping[str, Any], prefix: str = "") -> Any:
     """Build a config section from a (TOML) mapping: unknown keys and bad values raise ConfigError."""
     if not isinstance(data, Mapping):
         raise ConfigError(prefix or "<root>", data, "a table")
+    if hasattr(cls, "_legacy"):  # a section that reads an older layout of its keys
+        data = cls._legacy(data)
     hints = typing.get_type_hints(cls)
     names = {f.name for f in dataclasses.fields(cls)}
     for key in data:
@@ -419,10 +454,14 @@ def save_config(config: SkylaneConfig, path: str | os.PathLike[str]) -> Path:
 
 
 def with_overrides(config: SkylaneConfig, overrides: Mapping[str, Any]) -> SkylaneConfig:
-    """A copy of ``config`` with dotted-path overrides, e.g. ``{"bs.n_bs": 10, "agent.lr": 1e-3}``, validated."""
+    """A copy of ``config`` with dotted-path overrides, e.g. ``{"bs.n_bs": 10, "agent.dqn.lr": 1e-3}``, validated
+    (``agent.lr``, the flat layout of before ``[agent.dqn]``, still means ``agent.dqn.lr``)."""
     data = config.to_dict()
+    dqn_keys = {f.name for f in dataclasses.fields(DQNConfig)}
     for dotted, value in overrides.items():
         *parents, leaf = dotted.split(".")
+        if parents == ["agent"] and leaf in dqn_keys:
+            parents = ["agent", "dqn"]
         node = data
         for p in parents:
             if not isinstance(node.get(p), dict):

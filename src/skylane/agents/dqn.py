@@ -232,9 +232,9 @@ class Learner:
         device: str | torch.device = "cpu",
         seed: int = 0,
     ):
-        if agent.algo == "ddqn" and agent.branch_rewards == "split":
+        if agent.algo == "ddqn" and agent.dqn.branch_rewards == "split":
             raise ValueError(
-                "agent.branch_rewards = 'split' needs a branching learner (bdqn or bddqn), not ddqn"
+                "agent.dqn.branch_rewards = 'split' needs a branching learner (bdqn or bddqn), not ddqn"
             )
         self.agent = agent
         self.device = torch.device(device)
@@ -244,10 +244,10 @@ class Learner:
             net = BranchingDuelingNet(
                 obs_dim,
                 self.layout.branch_sizes,
-                agent.hidden,
-                agent.value_hidden,
-                agent.advantage_hidden,
-                per_branch_value=agent.value_streams == "per_branch",
+                agent.dqn.hidden,
+                agent.dqn.value_hidden,
+                agent.dqn.advantage_hidden,
+                per_branch_value=agent.dqn.value_streams == "per_branch",
             )
         self.online = net.to(self.device)
         # BDQN has no target network (the paper's footnote to Eq. 16): the online net also evaluates a'.
@@ -257,14 +257,14 @@ class Learner:
         self.flat = _flatten_parameters(self.online)
         # the trunk is registered first, so its parameters open the flat buffer and its gradient is one slice
         self.trunk_size = sum(p.numel() for p in self.online.trunk.parameters())
-        self.optimizer = _adam([self.flat], agent.lr)
+        self.optimizer = _adam([self.flat], agent.dqn.lr)
         self.updates = 0
 
     def q_values(self, net: BranchingDuelingNet, obs: torch.Tensor, masks: torch.Tensor) -> torch.Tensor:
         """Masked dueling Q-values [B, D, width] of every branch (Eq. 15 per branch); ``masks`` from
         :meth:`ActionLayout.branch_masks`."""
         value, advantages = net(obs)
-        return dueling_aggregate(value, advantages, masks, self.agent.dueling)
+        return dueling_aggregate(value, advantages, masks, self.agent.dqn.dueling)
 
     @torch.no_grad()
     def greedy(self, obs: torch.Tensor, masks: torch.Tensor) -> torch.Tensor:
@@ -283,11 +283,11 @@ class Learner:
                 next_online if self.target is None else self.q_values(self.target, batch.next_obs, next_masks)
             )
             next_q = gather_branches(evaluator, next_actions)
-            split = self.agent.branch_rewards == "split"
+            split = self.agent.dqn.branch_rewards == "split"
             rewards = (
                 torch.stack([batch.r_tran, batch.r_tele], dim=1) if split else batch.r_tran + batch.r_tele
             )
-            return branching_target(rewards, batch.terminated, next_q, self.agent.gamma, split)
+            return branching_target(rewards, batch.terminated, next_q, self.agent.dqn.gamma, split)
 
     def loss(self, batch: Batch) -> torch.Tensor:
         """The per-branch TD loss of a batch, averaged over branches (differentiable w.r.t. the online
@@ -298,11 +298,11 @@ class Learner:
         target = self.td_target(batch, masks[n:])
         q = self.q_values(self.online, batch.obs, masks[:n])
         q_taken = gather_branches(q, self.layout.to_branches(batch.actions))
-        return branch_td_loss(q_taken, target, self.agent.loss)
+        return branch_td_loss(q_taken, target, self.agent.dqn.loss)
 
     def update(self, batch: Batch) -> torch.Tensor:
         """One gradient step: backward, trunk gradient / (D + 1) (BDQ paper), grad-norm clip, Adam; a hard target
-        copy every ``agent.target_update`` steps.
+        copy every ``agent.dqn.target_update`` steps.
 
         Returns the TD loss as a detached 0-d tensor (no host sync per step on a GPU; read it when logging).
         """
@@ -316,10 +316,10 @@ class Learner:
         grad[: self.trunk_size].mul_(self.online.trunk_grad_scale)
         # global-norm clip as torch.nn.utils.clip_grad_norm_ (same coefficient), on the one flat buffer
         norm = torch.linalg.vector_norm(grad)
-        grad.mul_(torch.clamp(self.agent.grad_clip / (norm + 1e-6), max=1.0))
+        grad.mul_(torch.clamp(self.agent.dqn.grad_clip / (norm + 1e-6), max=1.0))
         self.optimizer.step()
         self.updates += 1
-        if self.target is not None and self.updates % self.agent.target_update == 0:
+        if self.target is not None and self.updates % self.agent.dqn.target_update == 0:
             self.target.load_state_dict(self.online.state_dict())
         return loss.detach()
 
@@ -351,15 +351,15 @@ def architecture(agent: AgentConfig, obs_dim: int, action_dims: tuple[int, int])
         "algo": agent.algo,
         "obs_dim": int(obs_dim),
         "action_dims": [int(n) for n in action_dims],
-        "hidden": [int(h) for h in agent.hidden],
-        "value_hidden": int(agent.value_hidden),
-        "advantage_hidden": int(agent.advantage_hidden),
-        "dueling": agent.dueling,
+        "hidden": [int(h) for h in agent.dqn.hidden],
+        "value_hidden": int(agent.dqn.value_hidden),
+        "advantage_hidden": int(agent.dqn.advantage_hidden),
+        "dueling": agent.dqn.dueling,
     }
     if (
-        agent.value_streams != "shared"
+        agent.dqn.value_streams != "shared"
     ):  # recorded only where it differs, so older checkpoints keep their record
-        arch["value_streams"] = agent.value_streams
+        arch["value_streams"] = agent.dqn.value_streams
     return arch
 
 
@@ -423,9 +423,9 @@ class DQN:
         explore_seq, replay_seq = np.random.SeedSequence([config.seed, AGENT_STREAM]).spawn(2)
         self.rng = np.random.default_rng(explore_seq)
         self.replay = ReplayBuffer(
-            agent.buffer_size, obs_dim, sum(action_dims), np.random.default_rng(replay_seq)
+            agent.dqn.buffer_size, obs_dim, sum(action_dims), np.random.default_rng(replay_seq)
         )
-        self.epsilon = agent.eps_start
+        self.epsilon = agent.dqn.eps_start
         self.update_credit = 0.0  # gradient steps owed (updates_per_step may be fractional)
 
     @property
@@ -440,7 +440,7 @@ class DQN:
         """Epsilon-greedy env actions [E, U, 2] (one coin per branch per UAV), epsilon on the linear schedule."""
         agent = self.agent
         self.epsilon = epsilon = linear_epsilon(
-            progress.step, progress.horizon, agent.eps_start, agent.eps_end, agent.eps_fraction
+            progress.step, progress.horizon, agent.dqn.eps_start, agent.dqn.eps_end, agent.dqn.eps_fraction
         )
         n_envs, n_uavs = obs.shape[:2]
         masks = self.layout.branch_masks(torch.from_numpy(mask.reshape(n_envs * n_uavs, -1)))
@@ -464,13 +464,13 @@ class DQN:
             per_uav(result.next_obs), per_uav(result.next_mask), per_uav(result.terminated),
             per_uav(result.truncated),
         )  # fmt: skip
-        if len(self.replay) >= max(self.agent.learning_starts, self.agent.batch_size):
-            self.update_credit += obs.shape[0] * self.agent.updates_per_step
+        if len(self.replay) >= max(self.agent.dqn.learning_starts, self.agent.dqn.batch_size):
+            self.update_credit += obs.shape[0] * self.agent.dqn.updates_per_step
 
     def update(self) -> list[torch.Tensor]:
         losses = []
         while self.update_credit >= 1.0:
-            losses.append(self.learner.update(self.replay.sample(self.agent.batch_size, self.device)))
+            losses.append(self.learner.update(self.replay.sample(self.agent.dqn.batch_size, self.device)))
             self.update_credit -= 1.0
         return losses
 

@@ -53,7 +53,7 @@ class BranchingDuelingNet(nn.Module):
     The gradient entering the trunk from the D + 1 streams is rescaled by 1 / (D + 1), as the BDQ paper does,
     so that adding branches does not inflate the trunk's effective learning rate.
 
-    ``per_branch_value`` (agent.value_streams = "per_branch", not in the paper): one value stream V_d(s) per
+    ``per_branch_value`` (agent.dqn.value_streams = "per_branch", not in the paper): one value stream V_d(s) per
     branch instead of a shared V(s), D + D streams (and the trunk's gradient scaled by 1 / 2D), so that each
     branch can learn its own return, which split branch rewards need.
 

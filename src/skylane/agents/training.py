@@ -20,6 +20,7 @@ torch's global generator is left alone.
 
 from __future__ import annotations
 
+import contextlib
 import csv
 import io
 import time
@@ -43,7 +44,7 @@ from skylane.agents.checkpoint import (
     save_checkpoint,
     to_safe,
 )
-from skylane.config import SkylaneConfig, atomic_write_text, save_config
+from skylane.config import ConfigError, SkylaneConfig, atomic_write_text, from_dict, save_config
 
 __all__ = ["DeviceError", "TrainResult", "TrainingRun", "resolve_device", "train"]
 
@@ -84,6 +85,13 @@ def _resume_fingerprint(config: SkylaneConfig) -> dict[str, Any]:
     data = config.identity_dict()
     data["agent"] = {k: v for k, v in data["agent"].items() if k != "device"}
     return data
+
+
+def _comparable(config: dict[str, Any]) -> dict[str, Any]:
+    """A stored config in today's layout (whatever layout it was saved in), without the device, for messages."""
+    with contextlib.suppress(ConfigError):  # a config this skylane no longer accepts is compared as stored
+        config = from_dict(SkylaneConfig, config).to_dict()
+    return {**config, "agent": {k: v for k, v in config.get("agent", {}).items() if k != "device"}}
 
 
 class TrainingRun:
@@ -160,9 +168,7 @@ class TrainingRun:
                 f"the checkpoint's network ({state['architecture']}) is not this run's ({self.architecture})"
             )
         if state["config_fingerprint"] != fingerprint(_resume_fingerprint(self.config)):
-            stored = state["config"]
-            stored["agent"] = {k: v for k, v in stored["agent"].items() if k != "device"}
-            diffs = config_differences(stored, _resume_fingerprint(self.config))
+            diffs = config_differences(_comparable(state["config"]), _comparable(self.config.to_dict()))
             raise CheckpointError("the checkpoint was trained under another config: " + "; ".join(diffs))
         self.algorithm.load_state_dict(state)
         self.core.set_state(from_safe(state["core"]))

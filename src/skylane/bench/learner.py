@@ -10,7 +10,7 @@ import torch
 
 from skylane.agents.dqn import Learner
 from skylane.agents.replay import Batch
-from skylane.config import AgentConfig
+from skylane.config import AgentConfig, DQNConfig
 
 __all__ = ["measure_learner", "synthetic_batches"]
 
@@ -70,7 +70,7 @@ def measure_learner(
     torch.set_num_threads(1)
     torch.set_flush_denormal(True)  # as in training (skylane.agents.training)
     try:
-        learner = Learner(AgentConfig(algo=algo, batch_size=batch_size), obs_dim, (5, n_rf))
+        learner = Learner(AgentConfig(algo=algo, dqn=DQNConfig(batch_size=batch_size)), obs_dim, (5, n_rf))
         batches = synthetic_batches(16, batch_size, obs_dim, (5, n_rf))
         for i in range(warmup):
             learner.update(batches[i % len(batches)])

@@ -220,7 +220,7 @@ def load_grid(path: str | Path) -> GridSpec:
         episodes = 200
         eval_episodes = 20
 
-        [config.agent]
+        [config.agent.dqn]
         lr = 1e-3
     """
     path = Path(path)

@@ -487,7 +487,7 @@ def _scenario(config_dict: dict[str, Any]) -> dict[str, Any]:
         f"gamma_th {c['association']['gamma_th_db']:g} dB, HO penalty {c['association']['ho_penalty']:g}",
         "episode": f"{c['episode']['duration']} slots of 1/{c['episode']['policy_frequency']} s",
         "learner": ", ".join(
-            f"{k} {c['agent'][k]}"
+            f"{k} {c['agent'].get('dqn', c['agent'])[k]}"  # [agent.dqn], or the flat layout of older reports
             for k in (
                 "lr",
                 "gamma",
