@@ -26,6 +26,16 @@ def _record(old, new, slot, ping_pong_slots, handovers, ping_pongs, link_failure
                 link_failures[e, k] += 1
 
 
+@nb.njit(cache=True)
+def _ho_probability(handovers, slots_elapsed, xi):
+    # one compiled pass instead of three NumPy operations: the env asks every slot, for a few UAVs; int / int is
+    # NumPy's true division (both operands as float64)
+    for e in range(handovers.shape[0]):
+        slots = max(slots_elapsed[e], 1)
+        for k in range(handovers.shape[1]):
+            xi[e, k] = handovers[e, k] / slots
+
+
 @dataclass
 class HandoverBook:
     """Per-UAV counters over [n_envs, n_uavs], reset with each episode of an env copy.
@@ -63,7 +73,9 @@ class HandoverBook:
 
     def ho_probability(self, slots_elapsed: np.ndarray) -> np.ndarray:
         """xi_k(t): handovers of k so far / slots elapsed (the paper's HO probability in Eq. 14)."""
-        return self.handovers / np.maximum(slots_elapsed, 1)[:, None]
+        xi = np.empty(self.handovers.shape)
+        _ho_probability(self.handovers, slots_elapsed, xi)
+        return xi
 
     def state(self) -> dict[str, np.ndarray]:
         return {k: getattr(self, k).copy() for k in self.__dataclass_fields__}

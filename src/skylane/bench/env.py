@@ -36,7 +36,11 @@ def measure_batched(
 
 
 def measure_single(slots: int = 4000, config: SkylaneConfig | None = None) -> dict[str, float]:
-    """Agent-steps/s of one env driven through the PettingZoo ParallelEnv view, resets included."""
+    """Agent-steps/s of one env driven through the PettingZoo ParallelEnv view with random valid actions (a
+    uniform meta-action, a uniform unmasked candidate index), resets included.
+
+    One draw per slot, as the highway-env loop of benchmarks/vs_highway_env.py: drawing per agent with NumPy
+    cost a fifth of the view's own time, which this measures."""
     from skylane.env.parallel import AerialHighwayParallelEnv
 
     env = AerialHighwayParallelEnv(config)
@@ -48,9 +52,9 @@ def measure_single(slots: int = 4000, config: SkylaneConfig | None = None) -> di
         if not env.agents:
             _, infos = env.reset()
         actions = {}
-        for agent in env.agents:
-            tele = np.flatnonzero(infos[agent]["action_mask"][1])
-            actions[agent] = np.array([rng.integers(5), tele[rng.integers(len(tele))] if len(tele) else 0])
+        for agent, (u_meta, u_tele) in zip(env.agents, rng.random((len(env.agents), 2)).tolist()):
+            tele = [i for i, ok in enumerate(infos[agent]["action_mask"][1].tolist()) if ok]
+            actions[agent] = (int(u_meta * 5), tele[int(u_tele * len(tele))] if tele else 0)
         steps += len(actions)
         _obs, _rewards, _terms, _truncs, infos = env.step(actions)
     wall = time.perf_counter() - start

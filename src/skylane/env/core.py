@@ -27,22 +27,17 @@ from collections.abc import Sequence
 from dataclasses import Field, dataclass, field, fields
 from typing import Any, NamedTuple
 
+import numba as nb
 import numpy as np
 
-from skylane.association import (
-    HandoverBook,
-    candidate_sets,
-    order_candidates,
-    rank_candidates,
-    resolve_association,
-    serving_load,
-    weighted_rate,
-)
-from skylane.association.candidates import NO_BS
+from skylane.association import HandoverBook, order_candidates, resolve_association
+from skylane.association.candidates import NO_BS, _candidate_sets, _rank, _weighted_rate
+from skylane.association.quota import _serving_load
 from skylane.config import SkylaneConfig
 from skylane.env.observation import build_observations, observation_bounds, observation_size
-from skylane.env.reward import comm_reward, comm_reward_per_event, transport_reward
-from skylane.radio import RadioParams, link_budget, normalised_rate
+from skylane.env.reward import CommSlot, comm_reward, learner_comm_reward, transport_reward
+from skylane.radio import LinkBudget, RadioParams, normalised_rate
+from skylane.radio.link import link_budget_rows
 from skylane.traffic import (
     TrafficParams,
     TrafficState,
@@ -99,6 +94,93 @@ class _Tally:
     def reset(self, envs: np.ndarray) -> None:
         for v in vars(self).values():
             v[envs] = 0.0
+
+
+@nb.njit(cache=True)
+def _accumulate(valid, r_tran, r_tele, speed, rate, sir, connected, collided,
+                ret_tran, ret_tele, slots, speed_sum, rate_sum, sir_sum, links, collisions):  # fmt: skip
+    """Add one slot [E, U] to the episode sums of ``_Tally``: one call instead of a dozen NumPy operations on
+    arrays of a few elements (what a one-env view steps). Adds 0.0 where NumPy's ``np.where(..., 0.0)`` did, so
+    the sums are the same to the bit."""
+    for e in range(valid.shape[0]):
+        for k in range(valid.shape[1]):
+            live_link = valid[e, k] and connected[e, k]
+            ret_tran[e, k] += r_tran[e, k]
+            ret_tele[e, k] += r_tele[e, k]
+            slots[e, k] += 1.0 if valid[e, k] else 0.0
+            speed_sum[e, k] += speed[e, k] if valid[e, k] else 0.0
+            rate_sum[e, k] += rate[e, k] if valid[e, k] else 0.0
+            sir_sum[e, k] += sir[e, k] if live_link else 0.0
+            links[e, k] += 1.0 if live_link else 0.0
+            collisions[e, k] += 1.0 if collided[e, k] else 0.0
+
+
+@nb.njit(cache=True)
+def _serving_link(serving, sir_db, rate_bps, connected, sir0, rate0):
+    """Whether each UAV [E, U] is connected, and the SIR and rate of its serving link (BS 0's SIR and rate 0 for a
+    disconnected UAV)."""
+    for e in range(serving.shape[0]):
+        for k in range(serving.shape[1]):
+            connected[e, k] = serving[e, k] != NO_BS
+            i = max(serving[e, k], 0)
+            sir0[e, k] = sir_db[e, k, i]
+            rate0[e, k] = rate_bps[e, k, i] if connected[e, k] else 0.0
+
+
+@nb.njit(cache=True)
+def _ranked_candidates(d3d, sir_db, rate, flying, serving, n_rf, d_th, gamma_th, hysteresis, ho_penalty, cand, wr,
+                       load):  # fmt: skip
+    """candidate_sets, serving_load, weighted_rate and rank_candidates (skylane.association) in one compiled call,
+    into ``cand``, ``wr`` [E, U, n_rf] and ``load`` [E, B]: for one env copy, each of their calls and allocations
+    costs more than its loop."""
+    _candidate_sets(d3d, sir_db, flying, n_rf, d_th, gamma_th, serving, hysteresis, cand)
+    _serving_load(serving, load.shape[1], load)
+    _weighted_rate(rate, cand, serving, load, ho_penalty, wr)
+    _rank(cand, wr)
+
+
+@nb.njit(cache=True)
+def _action_mask(cand, mask):
+    """Fill ``mask`` [E, U, 5 + n_rf] from the candidate lists [E, U, n_rf] (see AerialHighwayCore.action_mask)."""
+    n_meta = mask.shape[2] - cand.shape[2]
+    for e in range(cand.shape[0]):
+        for k in range(cand.shape[1]):
+            mask[e, k, :n_meta] = True
+            for s in range(cand.shape[2]):
+                mask[e, k, n_meta + s] = cand[e, k, s] != NO_BS
+
+
+@nb.njit(cache=True)
+def _split_actions(actions, valid, choice, meta):
+    """The candidate index ``choice`` [E, U] and meta-action ``meta`` [E, V] (UAVs first) of each UAV flying, -1
+    for every other (and every background vehicle)."""
+    meta[:] = -1
+    for e in range(actions.shape[0]):
+        for k in range(actions.shape[1]):
+            choice[e, k] = actions[e, k, 1] if valid[e, k] else -1
+            meta[e, k] = actions[e, k, 0] if valid[e, k] else -1
+
+
+@nb.njit(cache=True)
+def _slot_ends(
+    valid, crashed_now, slot, duration, active, crashed, serving, collided, flying, truncated, alive, done
+):  # fmt: skip
+    """How the slot ended for each UAV [E, U] flying during it: collided (terminated), still flying, truncated
+    (flying at the time limit), alive after the slot (flying, not truncated), and for each env copy whether its
+    episode is done (``done`` [E]: no UAV alive). A collided vehicle leaves the airspace (``active`` [E, V]) and a
+    collided UAV frees its BS (``serving``)."""
+    for e in range(valid.shape[0]):
+        done[e] = True
+        for k in range(valid.shape[1]):
+            collided[e, k] = crashed_now[e, k] and valid[e, k]
+            flying[e, k] = valid[e, k] and not collided[e, k]
+            truncated[e, k] = flying[e, k] and slot[e] >= duration
+            alive[e, k] = flying[e, k] and not truncated[e, k]
+            done[e] = done[e] and not alive[e, k]
+            if not flying[e, k]:
+                serving[e, k] = NO_BS
+        for j in range(active.shape[1]):
+            active[e, j] = active[e, j] and not crashed[e, j]
 
 
 @dataclass
@@ -192,19 +274,34 @@ def check_actions(actions: np.ndarray, live: np.ndarray, action_dims: tuple[int,
         raise ValueError(
             f"actions have shape {actions.shape}: expected {shape} (env, UAV, [meta, candidate])"
         )
-    if actions.dtype == np.bool_ or not np.issubdtype(actions.dtype, np.integer):
+    # signed or unsigned integers (bool is kind "b"): np.issubdtype costs as much as the rest of the checks
+    if actions.dtype.kind not in "iu":
         raise ValueError(
             f"actions have dtype {actions.dtype}: expected integers (meta-action, candidate index)"
         )
-    nvec = np.asarray(action_dims)
-    bad = ((actions < 0) | (actions >= nvec)) & live[..., None]
-    if bad.any():  # one vectorised test on the hot path; the loop only finds the culprit
-        e, k, d = np.argwhere(bad)[0]
+    # an unsigned value past int64 wraps negative: still out of range
+    checked = actions.astype(np.int64, copy=False)
+    bad = _first_bad_action(checked, live, *action_dims)
+    if bad >= 0:
+        e, k, d = np.unravel_index(bad, shape)
         raise ValueError(
             f"{ACTION_BRANCHES[d]} action {int(actions[e, k, d])} of UAV {k} (env copy {e}) is out of range: "
-            f"allowed 0..{nvec[d] - 1}"
+            f"allowed 0..{action_dims[d] - 1}"
         )
-    return actions.astype(np.int64, copy=False)
+    return checked
+
+
+@nb.njit(cache=True)
+def _first_bad_action(actions, live, n_meta, n_rf):
+    """The flat index into [E, U, 2] of the first out-of-range action of a live UAV, or -1: one compiled pass
+    instead of the five NumPy operations that cost as much as a one-env step's physics."""
+    for e in range(actions.shape[0]):
+        for k in range(actions.shape[1]):
+            if live[e, k]:
+                for d, n in ((0, n_meta), (1, n_rf)):
+                    if not 0 <= actions[e, k, d] < n:
+                        return (e * actions.shape[1] + k) * 2 + d
+    return -1
 
 
 class AerialHighwayCore:
@@ -250,7 +347,7 @@ class AerialHighwayCore:
         E, U, B = n_envs, self.n_uavs, self.n_bs
         self.state = CoreState.empty(E, U, B, self.n_rf, self.n_vehicles, self.obs_dim)
         self._fixed_order = np.ascontiguousarray(np.broadcast_to(np.arange(U), (E, U)))
-        self._link_rows = (np.arange(E * U) * B).reshape(E, U)
+        self._every_env = np.arange(E)
 
     @staticmethod
     def _initial_layout(config: SkylaneConfig) -> np.ndarray | None:
@@ -333,8 +430,10 @@ class AerialHighwayCore:
         cfg = self.config
         valid = state.alive.copy()
 
-        # 1. association: quota resolution in a random order (only draws it when a BS could overflow)
-        choice = np.where(valid, actions[..., 1], -1)
+        # 1. association: quota resolution in a random order (only draws it when a BS could overflow); the
+        # meta-actions are split off here too, for step 3
+        choice, meta = np.empty((E, U), dtype=np.int64), np.empty((E, self.n_vehicles), dtype=np.int64)
+        _split_actions(actions, valid, choice, meta)
         order = self._service_order()
         old = state.serving
         state.serving = resolve_association(
@@ -346,55 +445,47 @@ class AerialHighwayCore:
 
         # 2. communication reward on the serving link of the geometry the UAVs observed (Eq. 14); the metrics always
         # count Eq. 14, whatever reward.handover_cost the learner is given
-        connected = state.serving != NO_BS
-        link = self._link_rows + np.maximum(state.serving, 0)  # flat index of each UAV's serving link
-        sir0 = state.sir_db.reshape(-1)[link]
-        rate0 = np.where(connected, state.rate_bps.reshape(-1)[link], 0.0)
+        connected, (sir0, rate0) = np.empty((E, U), dtype=bool), np.empty((2, E, U))
+        _serving_link(state.serving, state.sir_db, state.rate_bps, connected, sir0, rate0)
         norm_rate = normalised_rate(sir0, cfg.reward.sir_ref_db)
-        r_comm = np.where(valid, comm_reward(norm_rate, xi, connected, cfg.reward.w3), 0.0).astype(np.float32)
+        # 0 where not valid too: a UAV that did not act is not connected (resolve_association)
+        r_comm = comm_reward(norm_rate, xi, connected, cfg.reward.w3)
         r_tele = r_comm
-        if cfg.reward.handover_cost == "per_event":
-            r_tele = comm_reward_per_event(
-                norm_rate, handover, connected, cfg.reward.w3, cfg.reward.handover_penalty
-            )
-            r_tele = np.where(valid, r_tele, 0.0).astype(np.float32)
+        if cfg.reward.handover_cost != "cumulative":  # the learner's own form (Eq. 14 is r_comm already)
+            slot = CommSlot(norm_rate, connected, handover, xi)
+            r_tele = np.where(valid, learner_comm_reward(slot, cfg.reward), 0.0)
 
         # 3. transport: meta-actions at the first substep, then the slot's physics
-        meta = np.full((E, self.n_vehicles), -1, dtype=np.int64)
-        meta[:, :U] = np.where(valid, actions[..., 0], -1)
         state.traffic.autopilot[:, :U] = self._autopilot(autopilot, valid)
         apply_meta_actions(state.traffic, self.traffic_params, meta)
         crashed_now = step_slot(state.traffic, self.traffic_params)
 
         # 4. transport reward (Eq. 13), terminations, truncations
-        collided = crashed_now[:, :U] & valid
-        speed = state.traffic.speed[:, :U]
+        collided, flying, truncated, alive = np.empty((4, E, U), dtype=bool)
+        done = np.empty(E, dtype=bool)
+        traffic = state.traffic
+        _slot_ends(valid, crashed_now, state.slot, cfg.episode.duration, traffic.active, traffic.crashed,
+                   state.serving, collided, flying, truncated, alive, done)  # fmt: skip
+        speed = traffic.speed[:, :U]
         r_tran = transport_reward(
             speed, collided, cfg.uavs.v_min, cfg.uavs.v_max, cfg.reward.w1, cfg.reward.w2
         )
-        r_tran = np.where(valid, r_tran, 0.0).astype(np.float32)
+        r_tran = np.where(valid, r_tran, 0.0)
         terminated = collided
-        flying = valid & ~collided
-        truncated = flying & (state.slot >= cfg.episode.duration)[:, None]
-        state.traffic.active &= ~state.traffic.crashed  # a collided UAV leaves the airspace
-        state.serving = np.where(flying, state.serving, NO_BS)  # ... and frees its BS
 
         self._tally(valid, r_tran, r_comm, speed, rate0, sir0, connected, collided)
 
         # 5. link budget, candidates and observation at the new positions, of the UAVs still in the air
-        _observe(state, cfg, self.traffic_params, self.radio_params, np.arange(E), flying)
+        _observe(state, cfg, self.traffic_params, self.radio_params, self._every_env, flying, xi)
         next_obs, next_mask = state.obs.copy(), self.action_mask()
-        state.alive = flying & ~truncated
+        state.alive = alive
 
         serving = state.serving.copy()  # before any reset below
-        done = ~state.alive.any(axis=1)
-        episodes: list[dict[str, Any]] = []
+        ended = done.nonzero()[0]
+        episodes = [self._episode_metrics(e) for e in ended]
         obs, mask = next_obs, next_mask
-        if done.any():
-            envs = np.flatnonzero(done)
-            episodes = [self._episode_metrics(e) for e in envs]
-        if done.any() and self.autoreset:
-            obs, mask = self._start_episodes(envs)
+        if len(ended) and self.autoreset:
+            obs, mask = self._start_episodes(ended)
         return StepResult(
             obs, mask, next_obs, next_mask, r_tran, r_tele, terminated, truncated, valid, done, episodes,
             serving, handover,
@@ -425,22 +516,14 @@ class AerialHighwayCore:
     def action_mask(self) -> np.ndarray:
         """[E, U, 5 + n_rf] bool: every meta-action is valid; tele indices past the candidate list are masked."""
         mask = np.empty((self.n_envs, self.n_uavs, N_TRANSPORT_ACTIONS + self.n_rf), dtype=bool)
-        mask[..., :N_TRANSPORT_ACTIONS] = True
-        mask[..., N_TRANSPORT_ACTIONS:] = self.state.cand != NO_BS
+        _action_mask(self.state.cand, mask)
         return mask
 
     # ------------------------------------------------------------------------------------------------- metrics
     def _tally(self, valid, r_tran, r_tele, speed, rate, sir, connected, collided) -> None:
         t = self.state.tally
-        t.ret_tran += r_tran
-        t.ret_tele += r_tele
-        t.slots += valid
-        t.speed += np.where(valid, speed, 0.0)
-        t.rate += np.where(valid, rate, 0.0)
-        live_link = valid & connected
-        t.sir += np.where(live_link, sir, 0.0)
-        t.connected += live_link
-        t.collided += collided
+        _accumulate(valid, r_tran, r_tele, speed, rate, sir, connected, collided,
+                    t.ret_tran, t.ret_tele, t.slots, t.speed, t.rate, t.sir, t.connected, t.collided)  # fmt: skip
 
     def _episode_metrics(self, e: int) -> dict[str, Any]:
         """docs/MODEL.md section 8 for env copy e's finished episode; returns are per-UAV means of the episode sums."""
@@ -496,32 +579,39 @@ def _observe(
     radio_params: RadioParams,
     envs: np.ndarray,
     flying: np.ndarray,
+    xi: np.ndarray | None = None,
 ) -> None:
     """Link budget, candidate sets, WR ranking and observations of env copies ``envs`` at the geometry of ``state``,
     written into its ``d3d_m``, ``sir_db``, ``rate_bps``, ``cand``, ``wr``, ``load`` and ``obs`` (the radio draws
     come from its generators). ``flying`` [len(envs), U] bool: the UAVs of those copies in the air; only they get
-    candidates and an observation."""
+    candidates and an observation. ``xi`` [E, U]: the HO probabilities of every copy, if the caller has them."""
     assoc, U = config.association, config.uavs.n_uavs
     whole = len(envs) == len(state.slot)
     sel = slice(None) if whole else envs
     st = state.traffic
-    xyz = np.stack([st.x[sel, :U], st.y[sel, :U], altitude_m(st, traffic_params)[sel, :U]], axis=-1)
-    los_u, shadow_n = _radio_draws(radio_params, state.rngs, envs, (U, config.bs.n_bs))
-    lb = link_budget(radio_params, state.bs_xy[sel], xyz, los_u=los_u, shadow_n=shadow_n)
-    serving = state.serving[sel]
-    cand = candidate_sets(
-        lb.d3d_m,
-        lb.sir_db,
-        flying,
-        assoc.n_rf,
-        assoc.d_th_m,
-        assoc.gamma_th_db,
-        serving,
-        assoc.exit_hysteresis_db,
+    n, B = len(envs), config.bs.n_bs
+    # the link budget in the kernel's layout (x, y, z rows of the (env, UAV) pairs; out [field, env, UAV, BS])
+    xyz = np.empty((3, n, U))
+    x, y = st.x[sel], st.y[sel]
+    xyz[0], xyz[1], xyz[2] = x[:, :U], y[:, :U], altitude_m(st, traffic_params)[sel, :U]
+    los_u, shadow_n = _radio_draws(radio_params, state.rngs, envs, (U, B))
+    budget = np.empty((len(LinkBudget._fields), n, U, B))
+    link_budget_rows(
+        radio_params,
+        state.bs_xy[sel],
+        xyz.reshape(3, n * U),
+        None if los_u is None else los_u.reshape(n * U, B),
+        None if shadow_n is None else shadow_n.reshape(n * U, B),
+        budget.reshape(len(LinkBudget._fields), n * U, B),
     )
-    load = serving_load(serving, config.bs.n_bs)
-    wr = weighted_rate(lb.rate_bps, cand, serving, load, assoc.ho_penalty)
-    cand, wr = rank_candidates(cand, wr)
+    lb = LinkBudget(*budget)
+    serving = state.serving[sel]
+    cand, wr = np.empty((n, U, assoc.n_rf), dtype=np.int64), np.empty((n, U, assoc.n_rf))
+    load = np.empty((n, B), dtype=np.int64)
+    _ranked_candidates(
+        lb.d3d_m, lb.sir_db, lb.rate_bps, flying, serving, assoc.n_rf, float(assoc.d_th_m),
+        float(assoc.gamma_th_db), float(assoc.exit_hysteresis_db), float(assoc.ho_penalty), cand, wr, load,
+    )  # fmt: skip
     if assoc.candidate_order != "wr":
         # the last slot's lists, for "stable"; none at the start of an episode
         previous = np.where((state.slot[sel] == 0)[:, None, None], NO_BS, state.cand[sel])
@@ -529,17 +619,18 @@ def _observe(
     state.d3d_m[sel], state.sir_db[sel], state.rate_bps[sel] = lb.d3d_m, lb.sir_db, lb.rate_bps
     state.cand[sel], state.wr[sel], state.load[sel] = cand, wr, load
 
-    heading = st.heading[sel]
-    vx, vy = st.speed[sel] * np.cos(heading), st.speed[sel] * np.sin(heading)
-    xi = state.book.ho_probability(state.slot)[sel]
+    heading, speed = st.heading[sel], st.speed[sel]
+    vx, vy = speed * np.cos(heading), speed * np.sin(heading)
+    xi = (state.book.ho_probability(state.slot) if xi is None else xi)[sel]
     ob, hw = config.observation, config.highway
-    out = np.empty((len(envs), U, state.obs.shape[-1]), dtype=np.float32)
+    out = state.obs if whole else np.empty((len(envs), U, state.obs.shape[-1]), dtype=np.float32)
     build_observations(
-        st.x[sel], st.y[sel], vx, vy, st.active[sel], flying, U, hw.center_y_m,
+        x, y, vx, vy, st.active[sel], flying, U, hw.center_y_m,
         hw.lanes_count * hw.lane_width_m, ob.x_range_m, ob.v_range, cand, lb.sir_db, load,
         float(assoc.quota), serving, xi, ob.sir_range_db[0], ob.sir_range_db[1], ob.vehicles_count, out,
     )  # fmt: skip
-    state.obs[sel] = out
+    if not whole:
+        state.obs[sel] = out
 
 
 def _radio_draws(

@@ -125,10 +125,11 @@ def _with_mask_space(box: gymnasium.spaces.Box, core: AerialHighwayCore, dict_ob
     return gymnasium.spaces.Dict({"observation": box, "action_mask": mask})
 
 
-def _branch_masks(mask: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """A UAV's flat int8 [5 + n_rf] mask as (meta-action mask, candidate mask) views: what
-    ``MultiDiscrete([5, n_rf]).sample(mask=...)`` (and PettingZoo's API test, which samples with it) expects."""
-    return mask[:N_TRANSPORT_ACTIONS], mask[N_TRANSPORT_ACTIONS:]
+def _branch_masks(masks: np.ndarray) -> list[tuple[np.ndarray, np.ndarray]]:
+    """Each UAV's flat int8 [5 + n_rf] mask (``masks`` [U, 5 + n_rf]) as (meta-action mask, candidate mask) views:
+    what ``MultiDiscrete([5, n_rf]).sample(mask=...)`` (and PettingZoo's API test, which samples with it) expects."""
+    meta, cand = masks[:, :N_TRANSPORT_ACTIONS], masks[:, N_TRANSPORT_ACTIONS:]
+    return [(meta[k], cand[k]) for k in range(len(masks))]  # indexing makes views faster than iterating does
 
 
 class AerialHighwayParallelEnv(RenderedView, ParallelEnv):
@@ -209,14 +210,17 @@ class AerialHighwayParallelEnv(RenderedView, ParallelEnv):
         self._set_agents(self.possible_agents[:])
         self._handover[:] = False
         serving, mask = self.core.serving[0], mask[0].astype(np.int8)
+        branches = _branch_masks(mask)
         infos = {
-            a: {"serving_bs": int(serving[k]), "action_mask": _branch_masks(mask[k])}
-            for k, a in enumerate(self.agents)
+            a: {"serving_bs": int(serving[k]), "action_mask": branches[k]} for k, a in enumerate(self.agents)
         }
-        return {a: self._obs(obs[0, k], mask[k]) for k, a in enumerate(self.agents)}, infos
+        return dict(zip(self.agents, self._obs(obs[0], mask, range(len(self.agents))), strict=True)), infos
 
-    def _obs(self, obs: np.ndarray, mask: np.ndarray) -> Any:
-        return {"observation": obs, "action_mask": mask} if self.dict_obs else obs
+    def _obs(self, obs: np.ndarray, masks: np.ndarray, ks: Sequence[int]) -> list[Any]:
+        """The observations of UAVs ``ks``, from obs [U, D] and int8 masks [U, 5 + n_rf]."""
+        if self.dict_obs:
+            return [{"observation": obs[k], "action_mask": masks[k]} for k in ks]
+        return [obs[k] for k in ks]
 
     def state(self) -> np.ndarray:
         """Every UAV's current observation, stacked [U * obs_dim] (zeros for a UAV that is done)."""
@@ -233,26 +237,28 @@ class AerialHighwayParallelEnv(RenderedView, ParallelEnv):
             a = np.array([actions[agent] for agent in live])
         except ValueError:  # ragged: some agent's action has another shape
             a = None
-        if (
-            a is None
-            or a.shape != (len(live), 2)
-            or a.dtype == np.bool_
-            or not np.issubdtype(a.dtype, np.integer)
-        ):
+        # signed or unsigned integers (bool is kind "b"); np.issubdtype costs more than the rest of the test
+        if a is None or a.shape != (len(live), 2) or a.dtype.kind not in "iu":
             self._explain_action(actions)
-        ks = [self._index[agent] for agent in live]
-        batch = np.zeros((1, self.core.n_uavs, 2), dtype=np.int64)
-        batch[0, ks] = a
+        if len(live) == self.core.n_uavs:  # everyone flies (most slots): the actions are the batch, in order
+            ks: Sequence[int] = range(len(live))
+            batch = a[None]
+        else:  # the core ignores the actions of UAVs that are done
+            ks = [self._index[agent] for agent in live]
+            batch = np.zeros((1, self.core.n_uavs, 2), dtype=np.int64)
+            batch[0, ks] = a
         res = self.core.step(batch)
 
         # Python scalars once per array, not per agent: this loop is most of the view's cost per slot
         r_tran, r_tele = res.r_tran[0].tolist(), res.r_tele[0].tolist()
         term, trunc = res.terminated[0].tolist(), res.truncated[0].tolist()
         serving, handover = res.serving[0].tolist(), res.handover[0].tolist()
-        next_obs, masks = res.next_obs[0], res.next_mask[0].astype(np.int8)
-        obs, rewards, terms, truncs, infos = {}, {}, {}, {}, {}
+        masks = res.next_mask[0].astype(np.int8)
+        branches = _branch_masks(masks)
+        # the true successor, never an autoreset's first
+        obs = dict(zip(live, self._obs(res.next_obs[0], masks, ks), strict=True))
+        rewards, terms, truncs, infos = {}, {}, {}, {}
         for agent, k in zip(live, ks, strict=True):
-            obs[agent] = self._obs(next_obs[k], masks[k])  # the true successor, never an autoreset's first
             rewards[agent] = r_tran[k] + r_tele[k]
             terms[agent], truncs[agent] = term[k], trunc[k]
             infos[agent] = {
@@ -260,12 +266,13 @@ class AerialHighwayParallelEnv(RenderedView, ParallelEnv):
                 "r_tele": r_tele[k],
                 "serving_bs": serving[k],
                 "handover": handover[k],
-                "action_mask": _branch_masks(masks[k]),
+                "action_mask": branches[k],
             }
             if res.episodes:
                 infos[agent]["metrics"] = dict(res.episodes[0])
-        self._handover = res.handover[0].copy()
-        self._set_agents([agent for agent in live if not (terms[agent] or truncs[agent])])
+        self._handover = res.handover[0]  # this step's own array: nothing else holds it
+        if any(term) or any(trunc):  # (of all UAVs: those done before are neither)
+            self._set_agents([agent for agent in live if not (terms[agent] or truncs[agent])])
         return obs, rewards, terms, truncs, infos
 
     def _set_agents(self, agents: list[str]) -> None:

@@ -237,6 +237,32 @@ def _row_envs(n_env: int, n_uav: int) -> np.ndarray:
     return out
 
 
+@functools.lru_cache(maxsize=16)
+def _kernel_scalars(params: RadioParams) -> tuple[float, tuple, tuple]:
+    """The scalar arguments of ``link_budget_kernel``, which only depend on ``params``: the BS height, the ones
+    before the draws and the ones after them. Cached: converting them costs more than the kernel for one env
+    copy."""
+    scenario = get_scenario(params.scenario)
+    noise_dbm = params.noise_dbm
+    before = (
+        float(fspl_intercept_db(params.fc_ghz)),
+        scenario.los_floored_by_fspl,
+        scenario.nlos_floored_by_los,
+        params.pathloss == "excess",
+        float(params.eta_los_db),
+        float(params.eta_nlos_db),
+    )
+    after = (
+        float(params.tx_power_dbm),
+        int(params.n_elements),
+        math.sin(params.tilt_rad),
+        0.0 if noise_dbm is None else 10.0 ** (noise_dbm / 10.0),
+        float(params.bandwidth_hz),
+        (G_MAX_DBI, THETA_3DB_RAD, PHI_3DB_RAD, SLA_V_DB, A_MAX_DB, AF_FLOOR_DB, SIR_CAP_DB, D3D_MIN_M),
+    )
+    return float(params.h_bs_m), before, after
+
+
 def link_budget(
     params: RadioParams,
     bs_xy: ArrayLike,
@@ -252,16 +278,15 @@ def link_budget(
     ``shadowing``; scaled by ``shadowing_sigma_db``) are the caller's draws of that shape; nothing is drawn
     here.
     """
-    # Deferred: ``import skylane.radio`` (e.g. for config validation) then does not pay numba's import time.
-    from skylane.radio.fast import link_budget_kernel
-
     bs = np.asarray(bs_xy, dtype=np.float64)
     uav = np.asarray(uav_xyz, dtype=np.float64)
     if bs.ndim < 2 or bs.shape[-1] != 2 or uav.ndim < 2 or uav.shape[-1] != 3:
         raise ValueError(
             f"bs_xy must be [..., n_bs, 2] and uav_xyz [..., n_uav, 3], got {bs.shape} and {uav.shape}"
         )
-    lead = np.broadcast_shapes(bs.shape[:-2], uav.shape[:-2])
+    lead = bs.shape[:-2]
+    if uav.shape[:-2] != lead:  # np.broadcast_shapes only where needed: it costs more than the kernel's call
+        lead = np.broadcast_shapes(lead, uav.shape[:-2])
     n_bs, n_uav = bs.shape[-2], uav.shape[-2]
     shape = (*lead, n_uav, n_bs)
     los_u, shadow_n = _required_draws(params, shape, los_u, shadow_n)
@@ -269,30 +294,51 @@ def link_budget(
     rows = (n_env * n_uav, n_bs)  # the kernel works on (env, UAV) rows
     bs = _kernel_array(_broadcast_rows(bs, lead, n_env * n_bs).reshape(n_env, n_bs, 2))
     uav = np.ascontiguousarray(_broadcast_rows(uav, lead, rows[0]).T)  # [3, rows]: x, y, z each contiguous
-    unused = np.empty((0, 0))
-    noise_dbm = params.noise_dbm
-    scenario = get_scenario(params.scenario)
-    out = [np.empty(rows) for _ in LinkBudget._fields]
-    link_budget_kernel(
-        bs,
-        float(params.h_bs_m),
-        uav,
-        _row_envs(n_env, n_uav),
-        _row_coefficients(params.scenario, params.fc_ghz, uav[2].tobytes()),
-        float(fspl_intercept_db(params.fc_ghz)),
-        scenario.los_floored_by_fspl,
-        scenario.nlos_floored_by_los,
-        params.pathloss == "excess",
-        float(params.eta_los_db),
-        float(params.eta_nlos_db),
-        unused if los_u is None else _kernel_array(los_u.reshape(rows)),
-        unused if shadow_n is None else _kernel_array(shadow_n.reshape(rows)),
-        float(params.tx_power_dbm),
-        int(params.n_elements),
-        math.sin(params.tilt_rad),
-        0.0 if noise_dbm is None else 10.0 ** (noise_dbm / 10.0),
-        float(params.bandwidth_hz),
-        (G_MAX_DBI, THETA_3DB_RAD, PHI_3DB_RAD, SLA_V_DB, A_MAX_DB, AF_FLOOR_DB, SIR_CAP_DB, D3D_MIN_M),
+    los_u = None if los_u is None else _kernel_array(los_u.reshape(rows))
+    shadow_n = None if shadow_n is None else _kernel_array(shadow_n.reshape(rows))
+    out = np.empty((len(LinkBudget._fields), *rows))
+    link_budget_rows(params, bs, uav, los_u, shadow_n, out)
+    return LinkBudget(*out.reshape(len(LinkBudget._fields), *shape))
+
+
+_NO_DRAWS = np.empty((0, 0))  # the kernel's "not drawn" (it reads the shape only)
+
+
+def link_budget_rows(
+    params: RadioParams,
+    bs_xy: np.ndarray,
+    uav_rows: np.ndarray,
+    los_u: np.ndarray | None,
+    shadow_n: np.ndarray | None,
+    out: np.ndarray,
+) -> None:
+    """:func:`link_budget` on arrays already in the kernel's layout, unchecked: the env core's per-slot call (for one
+    env copy, link_budget's checks and broadcasting cost as much as the kernel).
+
+    ``bs_xy`` [E, B, 2]; ``uav_rows`` [3, E * U]: x, y and z of the (env, UAV) rows, env-major; the draws [E * U, B],
+    None where ``params`` do not use them; all float64, C-contiguous and writeable. Writes the fields of
+    ``LinkBudget`` into ``out`` [5, E * U, B].
+    """
+    h_bs, before, after = _kernel_scalars(params)
+    n_env, n_rows = bs_xy.shape[0], uav_rows.shape[1]
+    _link_budget_kernel()(
+        bs_xy,
+        h_bs,
+        uav_rows,
+        _row_envs(n_env, n_rows // n_env),
+        _row_coefficients(params.scenario, params.fc_ghz, uav_rows[2].tobytes()),
+        *before,
+        _NO_DRAWS if los_u is None else los_u,
+        _NO_DRAWS if shadow_n is None else shadow_n,
+        *after,
         *out,
     )
-    return LinkBudget(*(a.reshape(shape) for a in out))
+
+
+@functools.cache
+def _link_budget_kernel():
+    """The numba kernel, imported on first use: ``import skylane.radio`` (e.g. for config validation) then does
+    not pay numba's import time."""
+    from skylane.radio.fast import link_budget_kernel
+
+    return link_budget_kernel

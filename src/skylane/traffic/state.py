@@ -358,7 +358,10 @@ def altitude_m(state: TrafficState, params: TrafficParams) -> np.ndarray:
     lateral progress of a lane change.
     """
     if params.lane_altitudes_m is None:
-        return np.full(state.shape, params.altitude_m)
+        # empty and fill: np.full's Python-level wrapper costs more (the env asks every slot)
+        z = np.empty(state.shape)
+        z.fill(params.altitude_m)
+        return z
     if params.lanes_count == 1:
         return np.full(state.shape, params.lane_altitudes_m[0])
     progress = (state.y - params.lane0_y) / params.lane_width
