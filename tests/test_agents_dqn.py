@@ -46,16 +46,16 @@ def set_constant(net: BranchingDuelingNet, value, *advantages: list[float]) -> N
         net.streams_out.bias.copy_(torch.tensor([*values, *[a for adv in advantages for a in adv]]))
 
 
-def batch(rows: int = 1, terminated=(F,), truncated=(F,), next_tele=(T, T, F), actions=((0, 2),)) -> Batch:
-    """Rows with r_tran = 0.5, r_tele = 0.25; s has every action valid, s' masks tele per ``next_tele``."""
+def batch(rows: int = 1, terminated=(F,), truncated=(F,), next_comm=(T, T, F), actions=((0, 2),)) -> Batch:
+    """Rows with r_tran = 0.5, r_comm = 0.25; s has every action valid, s' masks comm per ``next_comm``."""
     mask = torch.ones(rows, 8, dtype=torch.bool)
-    next_mask = torch.tensor([[T] * 5 + list(next_tele)] * rows)
+    next_mask = torch.tensor([[T] * 5 + list(next_comm)] * rows)
     return Batch(
         obs=torch.zeros(rows, OBS_DIM),
         mask=mask,
         actions=torch.tensor(actions, dtype=torch.int64),
         r_tran=torch.full((rows,), 0.5),
-        r_tele=torch.full((rows,), 0.25),
+        r_comm=torch.full((rows,), 0.25),
         next_obs=torch.zeros(rows, OBS_DIM),
         next_mask=next_mask,
         terminated=torch.tensor(terminated),
@@ -64,8 +64,8 @@ def batch(rows: int = 1, terminated=(F,), truncated=(F,), next_tele=(T, T, F), a
 
 
 def paper_learner(algo: str = "bddqn", **kw) -> Learner:
-    """Online: V = 0, A_tran = [0, 1, 0, 0, 0], A_tele = [2, 0, 5]. Target: V = 1, A_tran = [3, 0, 0, 0, 0],
-    A_tele = [0, 4, 9]. In s' the tele sub-action 2 is masked (its 5 and 9 are the bait)."""
+    """Online: V = 0, A_tran = [0, 1, 0, 0, 0], A_comm = [2, 0, 5]. Target: V = 1, A_tran = [3, 0, 0, 0, 0],
+    A_comm = [0, 4, 9]. In s' the comm sub-action 2 is masked (its 5 and 9 are the bait)."""
     learner = Learner(agent(algo=algo, gamma=0.8, **kw), OBS_DIM, DIMS)
     set_constant(learner.online, 0.0, [0, 1, 0, 0, 0], [2, 0, 5])
     if learner.target is not None:
@@ -102,7 +102,7 @@ def test_masked_sub_actions_do_not_enter_the_dueling_aggregation(mode, expected)
 
 
 def test_gather_branches_picks_each_branch_at_its_own_sub_action():
-    q = torch.tensor([[[0.0, 1.0, 2.0, 3.0, 4.0], [10.0, 20.0, 30.0, -1.0, -1.0]]])  # tele padded to width 5
+    q = torch.tensor([[[0.0, 1.0, 2.0, 3.0, 4.0], [10.0, 20.0, 30.0, -1.0, -1.0]]])  # comm padded to width 5
     assert gather_branches(q, torch.tensor([[3, 1]])).tolist() == [[3.0, 20.0]]
 
 
@@ -118,7 +118,7 @@ def test_split_rewards_bootstrap_each_branch_from_its_own_value():
     y = branching_target(
         torch.tensor([[0.5, 0.25]]), torch.tensor([F]), torch.tensor([[2.0, 4.0]]), 0.5, split=True
     )
-    # transport: 0.5 + 0.5 * 2 = 1.5; tele: 0.25 + 0.5 * 4 = 2.25
+    # transport: 0.5 + 0.5 * 2 = 1.5; comm: 0.25 + 0.5 * 4 = 2.25
     assert y.tolist() == [[pytest.approx(1.5), pytest.approx(2.25)]]
 
 
@@ -136,9 +136,9 @@ def test_loss_is_per_branch_mse_averaged_over_branches():
 
 def test_bddqn_target_argmax_by_online_net_evaluated_by_target_net():
     learner = paper_learner("bddqn")
-    # online a*: transport argmax [0, 1, 0, 0, 0] -> 1; tele argmax of [2, 0, 5] over valid {0, 1} -> 0
+    # online a*: transport argmax [0, 1, 0, 0, 0] -> 1; comm argmax of [2, 0, 5] over valid {0, 1} -> 0
     # target Q^- (max dueling): transport 1 + [3, 0, 0, 0, 0] - 3 = [1, -2, -2, -2, -2] -> Q^-(a* = 1) = -2
-    #                           tele: baseline max over valid {0, 4} = 4 -> 1 + [0, 4, 9] - 4 = [-3, 1, 6] ->
+    #                           comm: baseline max over valid {0, 4} = 4 -> 1 + [0, 4, 9] - 4 = [-3, 1, 6] ->
     # -3 y = (0.5 + 0.25) + 0.8 * (-2 + -3) / 2 = 0.75 - 2.0 = -1.25
     # (masked a* = 2 would give 0.75 + 0.8 * (-2 + 6) / 2 = 2.35; masked 9 in the baseline: 0.75 + 0.8 * -5 =
     # -3.25)
@@ -148,7 +148,7 @@ def test_bddqn_target_argmax_by_online_net_evaluated_by_target_net():
 def test_bdqn_has_no_target_net_and_evaluates_with_the_online_net():
     learner = paper_learner("bdqn")
     assert learner.target is None
-    # online Q (max dueling): transport [0, 1, 0, 0, 0] - 1 -> Q(a* = 1) = 0; tele [2, 0, 5] - max{2, 0} ->
+    # online Q (max dueling): transport [0, 1, 0, 0, 0] - 1 -> Q(a* = 1) = 0; comm [2, 0, 5] - max{2, 0} ->
     # Q(0) = 0 y = 0.75 + 0.8 * (0 + 0) / 2 = 0.75   (with BDDQN's target net it would be -1.25)
     assert learner.td_target(batch()).item() == pytest.approx(0.75)
 
@@ -162,9 +162,9 @@ def test_truncation_bootstraps_and_termination_does_not():
 
 def test_mean_dueling_target():
     learner = paper_learner("bddqn", dueling="mean")
-    # online a*: tele mean over valid {2, 0} = 1 -> Q = [1, -1, .] -> 0; transport -> 1 as before
+    # online a*: comm mean over valid {2, 0} = 1 -> Q = [1, -1, .] -> 0; transport -> 1 as before
     # target: transport mean of [3, 0, 0, 0, 0] = 0.6 -> Q^-(1) = 1 + 0 - 0.6 = 0.4
-    #         tele mean over valid {0, 4} = 2 -> Q^-(0) = 1 + 0 - 2 = -1
+    #         comm mean over valid {0, 4} = 2 -> Q^-(0) = 1 + 0 - 2 = -1
     # y = 0.75 + 0.8 * (0.4 - 1) / 2 = 0.75 - 0.24 = 0.51
     assert learner.td_target(batch()).item() == pytest.approx(0.51)
 
@@ -176,8 +176,8 @@ def test_split_rewards_target_in_the_learner():
     # per-branch values: online V = (0, 0), target V = (1, 2); advantages as paper_learner's
     set_constant(learner.online, (0.0, 0.0), [0, 1, 0, 0, 0], [2, 0, 5])
     set_constant(learner.target, (1.0, 2.0), [3, 0, 0, 0, 0], [0, 4, 9])
-    # a*: transport 1, tele 0 (2 is masked in s'); Q^-: transport 1 + 0 - 3 = -2, tele 2 + 0 - 4 = -2 (its own V)
-    # transport: 0.5 + 0.8 * (-2) = -1.1; tele: 0.25 + 0.8 * (-2) = -1.35
+    # a*: transport 1, comm 0 (2 is masked in s'); Q^-: transport 1 + 0 - 3 = -2, comm 2 + 0 - 4 = -2 (its own V)
+    # transport: 0.5 + 0.8 * (-2) = -1.1; comm: 0.25 + 0.8 * (-2) = -1.35
     assert learner.td_target(batch()).tolist() == [[pytest.approx(-1.1), pytest.approx(-1.35)]]
 
 
@@ -202,26 +202,26 @@ def test_loss_of_a_tiny_batch(loss, expected):
     learner = paper_learner("bddqn", loss=loss)
     b = batch(2, terminated=(F, T), truncated=(F, F), actions=((0, 2), (0, 2)))
     # Q(s, a) online, every action valid in s: transport [0, 1, 0, 0, 0] - 1 -> Q(0) = -1;
-    #   tele [2, 0, 5] - 5 = [-3, -5, 0] -> Q(2) = 0
+    #   comm [2, 0, 5] - 5 = [-3, -5, 0] -> Q(2) = 0
     # targets: row 0 -1.25, row 1 (terminated) 0.75
     # MSE: transport ((-1 + 1.25)^2 + (-1 - 0.75)^2) / 2 = (0.0625 + 3.0625) / 2 = 1.5625
-    #      tele ((0 + 1.25)^2 + (0 - 0.75)^2) / 2 = (1.5625 + 0.5625) / 2 = 1.0625;  mean = 1.3125
+    #      comm ((0 + 1.25)^2 + (0 - 0.75)^2) / 2 = (1.5625 + 0.5625) / 2 = 1.0625;  mean = 1.3125
     # Huber: transport (0.5 * 0.25^2 + (1.75 - 0.5)) / 2 = (0.03125 + 1.25) / 2 = 0.640625
-    #        tele ((1.25 - 0.5) + 0.5 * 0.75^2) / 2 = (0.75 + 0.28125) / 2 = 0.515625;  mean = 0.578125
+    #        comm ((1.25 - 0.5) + 0.5 * 0.75^2) / 2 = (0.75 + 0.28125) / 2 = 0.515625;  mean = 0.578125
     assert learner.loss(b).item() == pytest.approx(expected)
 
 
 def test_ddqn_is_dueling_double_dqn_over_joint_actions():
     learner = Learner(agent(algo="ddqn", gamma=0.8), OBS_DIM, DIMS)
     assert learner.layout.branch_sizes == (15,)
-    # joint index = a_tran * 3 + a_tele. Online A: 9 at joint 2 (tele 2, masked in s'), 5 at joint 4 = (1, 1).
+    # joint index = a_tran * 3 + a_comm. Online A: 9 at joint 2 (comm 2, masked in s'), 5 at joint 4 = (1, 1).
     online_adv = [0.0] * 15
     online_adv[2], online_adv[4] = 9.0, 5.0
     target_adv = [0.0] * 15
     target_adv[4], target_adv[5] = 2.0, 7.0  # joint 5 = (1, 2) is masked in s'
     set_constant(learner.online, 0.0, online_adv)
     set_constant(learner.target, 1.0, target_adv)
-    # online a* over the 10 valid joints (tele 2 masked) -> joint 4; target Q^- = 1 + 2 - max valid (2) = 1
+    # online a* over the 10 valid joints (comm 2 masked) -> joint 4; target Q^- = 1 + 2 - max valid (2) = 1
     # y = 0.75 + 0.8 * 1 = 1.55   (the masked joint 2 or a masked baseline 7 would change it)
     assert learner.td_target(batch()).item() == pytest.approx(1.55)
     # Q(s, a = (0, 2) -> joint 2), all valid: 0 + 9 - 9 = 0; loss = (0 - 1.55)^2 = 2.4025
@@ -236,14 +236,14 @@ def test_joint_layout_round_trip_and_mask():
     assert layout.to_env(joint).tolist() == actions.tolist()
     masks = layout.branch_masks(torch.tensor([[T, F, T, T, T, T, T, F]]))
     assert masks.shape == (1, 1, 15)
-    # transport 1 masked -> joints 3..5 invalid; tele 2 masked -> joints 2, 5, 8, 11, 14 invalid
+    # transport 1 masked -> joints 3..5 invalid; comm 2 masked -> joints 2, 5, 8, 11, 14 invalid
     assert torch.nonzero(masks[0, 0]).flatten().tolist() == [0, 1, 6, 7, 9, 10, 12, 13]
 
 
 def test_a_branch_with_nothing_valid_falls_back_to_all_valid():
     layout = ActionLayout((5, 3))
     masks = layout.branch_masks(torch.tensor([[T, T, T, T, T, F, F, F]]))
-    # tele (3 sub-actions, padded to width 5): all 3 valid, the 2 padding entries stay invalid
+    # comm (3 sub-actions, padded to width 5): all 3 valid, the 2 padding entries stay invalid
     assert masks.tolist() == [[[T, T, T, T, T], [T, T, T, F, F]]]
 
 
@@ -270,11 +270,11 @@ def test_trunk_gradient_is_scaled_by_one_over_d_plus_one():
 def test_fused_streams_are_block_diagonal():
     net = BranchingDuelingNet(OBS_DIM, DIMS, hidden=(8,), value_hidden=4, advantage_hidden=4)
     w = net.streams_out.weight.detach()
-    # value rows 0..3 feed only column 0; transport rows 4..7 only columns 1..5; tele rows 8..11 only 6..8
+    # value rows 0..3 feed only column 0; transport rows 4..7 only columns 1..5; comm rows 8..11 only 6..8
     assert torch.count_nonzero(w[:4, 1:]) == 0 and torch.count_nonzero(w[4:8, :1]) == 0
     assert torch.count_nonzero(w[4:8, 6:]) == 0 and torch.count_nonzero(w[8:, :6]) == 0
     value, advantages = net(torch.randn(3, OBS_DIM))
-    assert value.shape == (3, 1, 1) and advantages.shape == (3, 2, 5)  # tele padded from 3 to 5
+    assert value.shape == (3, 1, 1) and advantages.shape == (3, 2, 5)  # comm padded from 3 to 5
     torch.testing.assert_close(advantages[:, 1, 3:], advantages[:, 1, 2:3].expand(3, 2))
 
 

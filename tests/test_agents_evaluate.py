@@ -84,8 +84,8 @@ def test_greedy_policy_acts_within_the_mask_and_is_deterministic(checkpoint):
     obs, mask = core.reset(evaluation_seed(0, 0))
     actions, autopilot = policy.act(core, obs, mask)
     assert autopilot is None and actions.shape == (3, core.n_uavs, 2) and actions.dtype == np.int64
-    tele_ok = np.take_along_axis(mask[..., 5:], actions[..., 1:], axis=2)[..., 0]
-    assert tele_ok[mask[..., 5:].any(axis=2)].all()
+    comm_ok = np.take_along_axis(mask[..., 5:], actions[..., 1:], axis=2)[..., 0]
+    assert comm_ok[mask[..., 5:].any(axis=2)].all()
     again, _ = policy.act(core, obs, mask)
     assert np.array_equal(actions, again)
     a = evaluate(policy.config, policy, 2, seed=1).rows

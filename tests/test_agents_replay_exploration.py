@@ -42,7 +42,7 @@ def test_sample_is_uniform_seeded_and_consistent():
     batch = buf.sample(4000)
     k = batch.r_tran.long()
     # every field of a sampled row comes from the same transition
-    assert torch.equal(batch.obs[:, 0].long(), k) and torch.equal(batch.r_tele, -batch.r_tran)
+    assert torch.equal(batch.obs[:, 0].long(), k) and torch.equal(batch.r_comm, -batch.r_tran)
     assert torch.equal(batch.actions[:, 0], k % 5) and torch.equal(batch.terminated, k % 2 == 0)
     counts = np.bincount(k.numpy(), minlength=10)
     assert counts.min() > 320 and counts.max() < 480  # 400 expected per row (binomial sd ~19)

@@ -153,7 +153,8 @@ def test_checkpoints_load_weights_only_and_refuse_code(straight, tmp_path):
 
 
 def test_a_checkpoint_from_before_the_algorithm_seam_resumes(straight, tmp_path):
-    """Checkpoints written before skylane.agents.algorithm kept DQN's update credit among the run's counters."""
+    """Checkpoints written before skylane.agents.algorithm kept DQN's update credit among the run's counters, and
+    the replay's comm reward under the paper's name r_tele."""
     from skylane.agents.checkpoint import save_checkpoint
 
     out = tmp_path / "legacy"
@@ -161,6 +162,7 @@ def test_a_checkpoint_from_before_the_algorithm_seam_resumes(straight, tmp_path)
     state = load_checkpoint(out / "checkpoint.pt")
     assert state["update_credit"] % 1.0 != 0.0  # 0.55 updates per step: a fractional credit is carried over
     state["counters"]["update_credit"] = state.pop("update_credit")
+    state["replay"]["r_tele"] = state["replay"].pop("r_comm")  # the replay's name of r_comm then
     save_checkpoint(state, out / "checkpoint.pt")
     resumed = train(small_config(), EPISODES, out, resume=True, progress=False, checkpoint_every=3)
     assert resumed.metrics_csv.read_text() == straight.metrics_csv.read_text()
@@ -186,7 +188,7 @@ class _Coin:
         return np.stack([pick(mask[..., : self.n_tran]), pick(mask[..., self.n_tran :])], axis=-1)
 
     def observe(self, obs, mask, actions, result):
-        self.seen += int(result.valid.sum())
+        self.seen += int(result.acted.sum())
 
     def update(self):
         self.updates += 1

@@ -22,13 +22,13 @@ def _one(values):
 def test_candidates_are_the_nearest_feasible_bss():
     d3d = _one([300.0, 1200.0, 100.0, 500.0, 900.0])
     sir = _one([0.0, 3.0, -20.0, -5.0, -9.0])
-    alive = np.ones((1, 1), bool)
+    flying = np.ones((1, 1), bool)
     # BS1 is beyond d_th = 1000 m, BS2 below gamma_th = -10 dB; the rest nearest first: 0 (300 m), 3 (500), 4 (900)
-    assert candidate_sets(d3d, sir, alive, 2, 1000.0, -10.0).tolist() == [[[0, 3]]]
-    assert candidate_sets(d3d, sir, alive, 4, 1000.0, -10.0).tolist() == [[[0, 3, 4, -1]]]
+    assert candidate_sets(d3d, sir, flying, 2, 1000.0, -10.0).tolist() == [[[0, 3]]]
+    assert candidate_sets(d3d, sir, flying, 4, 1000.0, -10.0).tolist() == [[[0, 3, 4, -1]]]
     # the thresholds are inclusive: d3D <= d_th and SIR >= gamma_th
-    assert candidate_sets(d3d, sir, alive, 4, 900.0, -9.0).tolist() == [[[0, 3, 4, -1]]]
-    assert candidate_sets(d3d, sir, ~alive, 4, 1000.0, -10.0).tolist() == [[[-1, -1, -1, -1]]]
+    assert candidate_sets(d3d, sir, flying, 4, 900.0, -9.0).tolist() == [[[0, 3, 4, -1]]]
+    assert candidate_sets(d3d, sir, ~flying, 4, 1000.0, -10.0).tolist() == [[[-1, -1, -1, -1]]]
 
 
 def test_weighted_rate_eq_11_12_by_hand():
@@ -87,7 +87,7 @@ def test_quota_of_five_refuses_a_sixth_uav():
 def test_masked_index_falls_back_and_dead_uavs_get_nothing():
     cand = np.array([[[5, 1, -1], [5, -1, -1]]])
     out = resolve_association(np.array([[2, -1]]), cand, _wr_of(cand), np.array([[0, 1]]), 5, 6)
-    # index 2 is padding (masked): the best-WR vacant candidate, slot 0 -> BS 5; UAV 1 is not alive
+    # index 2 is padding (masked): the best-WR vacant candidate, slot 0 -> BS 5; UAV 1 is not flying
     assert out.tolist() == [[5, -1]]
 
 

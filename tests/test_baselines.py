@@ -104,7 +104,7 @@ def test_the_association_rules_read_the_state(name, core):
     core.step(make_policy("sdb").act(core, None, core.action_mask())[0])
     state, mask, quota = copy.deepcopy(core.state), core.action_mask(), core.config.association.quota
     actions, _ = make_policy(name).act(core, None, mask)
-    np.testing.assert_array_equal(make_policy(name).tele(state, mask, quota), actions[..., 1])
+    np.testing.assert_array_equal(make_policy(name).comm(state, mask, quota), actions[..., 1])
 
 
 def test_greedy_wr_and_random(core):
@@ -175,7 +175,7 @@ def test_vmax_flies_the_autopilot_at_v_max(rule):
             obs, mask = res.obs, res.mask
             if t == 10:  # the autopilot's set-point: the target speed v it spawned with, or v_max
                 want = cfg.uavs.v_max if transport == "vmax" else cfg.uavs.target_speed
-                assert (core.traffic.target_speed[:, : core.n_uavs][core.alive] == want).all()
+                assert (core.traffic.target_speed[:, : core.n_uavs][core.flying] == want).all()
         speeds[transport] = res.episodes[0]["mean_speed"]
     assert speeds["autopilot"] == pytest.approx(10.0, abs=0.5)
     assert speeds["vmax"] > 17.0  # it accelerates from the 10 m/s spawn towards 20

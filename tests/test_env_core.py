@@ -23,7 +23,7 @@ def _run(core: AerialHighwayCore, slots: int, seed: int = 0, action_seed: int = 
     for _ in range(slots):
         res = core.step(policy.act(core, None, mask)[0])
         mask = res.mask
-        out += [res.obs, res.r_tran, res.r_tele, res.serving]
+        out += [res.obs, res.r_tran, res.r_comm, res.serving]
     return out
 
 
@@ -70,7 +70,7 @@ def test_env_copies_are_independent_of_the_batch_size():
         act = np.ones((3, 5, 2), dtype=np.int64) * np.array([1, 0])
         rb, rs = big.step(act), small.step(act[:2])
         np.testing.assert_array_equal(rb.obs[:2], rs.obs)
-        np.testing.assert_array_equal(rb.r_tele[:2], rs.r_tele)
+        np.testing.assert_array_equal(rb.r_comm[:2], rs.r_comm)
 
 
 @settings(max_examples=12, deadline=None, suppress_health_check=[HealthCheck.too_slow])
@@ -118,15 +118,15 @@ def test_invariants_over_random_episodes(n_uavs, n_bs, quota, n_rf, lanes, n_bac
         assert loads.max() <= quota
         # handovers agree with the serving history (both connected and different)
         prev = history[-1]
-        eta = (prev >= 0) & (res.serving >= 0) & (prev != res.serving) & res.valid
+        eta = (prev >= 0) & (res.serving >= 0) & (prev != res.serving) & res.acted
         # a collided UAV frees its BS, so compare with the association before that release
         assert np.array_equal(eta & ~res.terminated, res.handover & ~res.terminated)
         handovers += res.handover
         # observations finite and in the Box; rewards in [0, 1]; dead UAVs earn nothing
         for o in (res.obs, res.next_obs):
             assert np.isfinite(o).all() and np.all((o >= core.obs_low) & (o <= core.obs_high))
-        for r in (res.r_tran, res.r_tele):
-            assert np.all((r >= 0) & (r <= 1)) and np.all(r[~res.valid] == 0)
+        for r in (res.r_tran, res.r_comm):
+            assert np.all((r >= 0) & (r <= 1)) and np.all(r[~res.acted] == 0)
         # a collided UAV is terminated, frees its BS and observes zeros afterwards
         assert np.all(res.serving[res.terminated] == -1)
         assert np.all(res.next_obs[res.terminated] == 0)
@@ -215,8 +215,8 @@ def test_autoreset_and_episode_metrics():
     for _t in range(5):
         res = core.step(np.tile(np.array([1, 0]), (2, 5, 1)))
     assert res.episode_done.all() and len(res.episodes) == 2
-    assert res.truncated[res.valid & ~res.terminated].all()
-    assert (core.slot == 0).all() and core.alive.all()
+    assert res.truncated[res.acted & ~res.terminated].all()
+    assert (core.slot == 0).all() and core.flying.all()
     ep = res.episodes[0]
     assert ep["length"] == 5 and 0 <= ep["transport_return"] <= 5 and 0 <= ep["comm_return"] <= 5
     assert not np.array_equal(res.obs, res.next_obs)
@@ -267,6 +267,7 @@ def test_the_checkpoint_keeps_its_layout():
     ]  # fmt: skip
     assert set(state["traffic"]) == {"f", "i", "b"} and len(state["rngs"]) == 2
     assert list(state["book"]) == ["handovers", "ping_pongs", "link_failures", "left_bs", "left_slot"]
+    # checkpoint keys: a field renamed since checkpoints were first written keeps its old key (flying: "alive")
     tally = ["ret_tran", "ret_tele", "slots", "speed", "rate", "sir", "connected", "collided"]
     assert list(state["tally"]) == tally
     assert state["arrays"]["_obs"].dtype == np.float32 and state["arrays"]["cand"].dtype == np.int64
@@ -282,14 +283,14 @@ def test_the_observation_is_a_function_of_the_state_and_the_flying_mask():
     for name in ("d3d_m", "sir_db", "rate_bps", "cand", "wr", "load", "obs"):
         getattr(state, name)[...] = 7
     envs = np.arange(2)
-    _observe(state, cfg, core.traffic_params, core.radio_params, envs, state.alive.copy())
+    _observe(state, cfg, core.traffic_params, core.radio_params, envs, state.flying.copy())
     for name in ("d3d_m", "sir_db", "rate_bps", "cand", "wr", "load", "obs"):
         np.testing.assert_array_equal(getattr(state, name), getattr(core.state, name), err_msg=name)
-    grounded = state.alive.copy()
+    grounded = state.flying.copy()
     grounded[1, 2] = False  # a UAV not flying gets no candidates and a zero observation
     _observe(state, cfg, core.traffic_params, core.radio_params, envs, grounded)
     assert (state.cand[1, 2] == -1).all() and not state.obs[1, 2].any() and state.obs[0].any()
-    np.testing.assert_array_equal(state.alive, core.state.alive)  # the mask is an argument, not the state's
+    np.testing.assert_array_equal(state.flying, core.state.flying)  # the mask is an argument, not the state's
 
 
 @pytest.mark.parametrize(

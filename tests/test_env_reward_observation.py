@@ -44,7 +44,7 @@ def test_core_rewards_match_the_equations():
         i = res.serving[0, k]
         assert i >= 0
         expected = normalised_rate(sir_before[0, k, i], cfg.reward.sir_ref_db)
-        assert res.r_tele[0, k] == pytest.approx(expected, rel=1e-6)
+        assert res.r_comm[0, k] == pytest.approx(expected, rel=1e-6)
         speed = core.traffic.speed[0, k]
         assert res.r_tran[0, k] == pytest.approx((0.3 * np.clip((speed - 5) / 15, 0, 1) + 0.7), rel=1e-6)
 

@@ -68,9 +68,9 @@ def test_parallel_spaces_rewards_and_infos():
     assert np.array_equal(space.low, core.obs_low) and np.array_equal(space.high, core.obs_high)
     assert env.action_space("uav_2").nvec.tolist() == [5, core.n_rf]
     assert infos["uav_0"]["serving_bs"] == -1  # nobody is attached before the first slot
-    meta_mask, tele_mask = infos["uav_0"]["action_mask"]  # one mask per branch, as MultiDiscrete.sample takes
-    assert meta_mask.dtype == tele_mask.dtype == np.int8
-    assert meta_mask.shape == (5,) and tele_mask.shape == (core.n_rf,)
+    meta_mask, comm_mask = infos["uav_0"]["action_mask"]  # one mask per branch, as MultiDiscrete.sample takes
+    assert meta_mask.dtype == comm_mask.dtype == np.int8
+    assert meta_mask.shape == (5,) and comm_mask.shape == (core.n_rf,)
 
     actions = {a: np.array([1, 0]) for a in env.agents}  # IDLE, best-WR candidate
     obs, rewards, terms, truncs, infos = env.step(actions)
@@ -79,10 +79,10 @@ def test_parallel_spaces_rewards_and_infos():
     )  # 5 UAVs idling 10 m apart: no crash in slot 1
     for agent in env.possible_agents:
         info = infos[agent]
-        assert set(info) == {"r_tran", "r_tele", "serving_bs", "handover", "action_mask"}
+        assert set(info) == {"r_tran", "r_comm", "serving_bs", "handover", "action_mask"}
         # the reward is the learning target's sum of the two parts (Eq. 16), each in [0, 1]
-        assert rewards[agent] == pytest.approx(info["r_tran"] + info["r_tele"])
-        assert 0.0 <= info["r_tran"] <= 1.0 and 0.0 <= info["r_tele"] <= 1.0
+        assert rewards[agent] == pytest.approx(info["r_tran"] + info["r_comm"])
+        assert 0.0 <= info["r_tran"] <= 1.0 and 0.0 <= info["r_comm"] <= 1.0
         assert info["serving_bs"] == int(core.serving[0, int(agent[4:])])
         assert info["handover"] is False  # the first attachment is not a handover (docs/MODEL.md section 4)
         assert obs[agent] in env.observation_space(agent)
@@ -98,11 +98,11 @@ def test_parallel_action_mask_samples_only_allowed_candidates():
     for _ in range(8):
         actions = {}
         for agent in env.agents:
-            meta_mask, tele_mask = infos[agent]["action_mask"]
-            partial += int(tele_mask.sum() < len(tele_mask))
+            meta_mask, comm_mask = infos[agent]["action_mask"]
+            partial += int(comm_mask.sum() < len(comm_mask))
             for _draw in range(20):
                 a = env.action_space(agent).sample(mask=infos[agent]["action_mask"])
-                assert meta_mask[a[0]] == 1 and (tele_mask[a[1]] == 1 or not tele_mask.any())
+                assert meta_mask[a[0]] == 1 and (comm_mask[a[1]] == 1 or not comm_mask.any())
             actions[agent] = a
         _, _, _, _, infos = env.step(actions)
         if not env.agents:
@@ -122,11 +122,11 @@ def test_parallel_agents_removed_when_terminated_and_all_truncated_at_the_limit(
     for seed in range(6):
         env.reset(seed=seed)
         for _ in range(SHORT.episode.duration):
-            live = list(env.agents)
-            actions = {a: np.array([rng.integers(5), rng.integers(5)]) for a in live}
+            flying = list(env.agents)
+            actions = {a: np.array([rng.integers(5), rng.integers(5)]) for a in flying}
             obs, rewards, terms, truncs, infos = env.step(actions)
-            assert set(obs) == set(rewards) == set(terms) == set(truncs) == set(infos) == set(live)
-            for a in live:
+            assert set(obs) == set(rewards) == set(terms) == set(truncs) == set(infos) == set(flying)
+            for a in flying:
                 if terms[a]:
                     seen_termination = True
                     assert a not in env.agents
@@ -179,8 +179,8 @@ def test_same_seed_same_trajectories_across_core_and_views():
     episodes = 0
     while episodes < 2:
         act = random_actions(rng, 1, U)
-        live = {a for a in pz.agents}
-        obs, rew, terms, truncs, _ = pz.step({a: act[0, int(a[4:])] for a in live})
+        flying = {a for a in pz.agents}
+        obs, rew, terms, truncs, _ = pz.step({a: act[0, int(a[4:])] for a in flying})
         s_obs, s_rew, s_term, s_trunc, s_info = single.step(act[0].reshape(-1))
         res1 = core1.step(act)
         # the batched copies draw their own actions: only copy 0 must match
@@ -188,14 +188,14 @@ def test_same_seed_same_trajectories_across_core_and_views():
         assert res.episode_done[0] == res1.episode_done[0]
         np.testing.assert_array_equal(res.next_obs[0], res1.next_obs[0])
         np.testing.assert_array_equal(res.r_tran[0], res1.r_tran[0])
-        np.testing.assert_array_equal(res.r_tele[0], res1.r_tele[0])
-        for a in live:
+        np.testing.assert_array_equal(res.r_comm[0], res1.r_comm[0])
+        for a in flying:
             k = int(a[4:])
             np.testing.assert_array_equal(obs[a], res.next_obs[0, k])
-            assert rew[a] == float(res.r_tran[0, k]) + float(res.r_tele[0, k])
+            assert rew[a] == float(res.r_tran[0, k]) + float(res.r_comm[0, k])
             assert terms[a] == res.terminated[0, k] and truncs[a] == res.truncated[0, k]
         np.testing.assert_array_equal(s_obs.reshape(U, D), res.next_obs[0])
-        assert s_rew == pytest.approx(np.mean([rew[a] for a in live]))  # the mean over the UAVs that flew
+        assert s_rew == pytest.approx(np.mean([rew[a] for a in flying]))  # the mean over the UAVs that flew
         np.testing.assert_array_equal(s_info["serving_bs"], res.serving[0])
         if res.episode_done[0]:
             episodes += 1
@@ -219,7 +219,7 @@ def test_parallel_bad_actions_raise_clear_errors():
         env.step({**good, "uav_0": np.array([1.0, 0.0])})
     with pytest.raises(ValueError, match="unknown"):
         env.step({**good, "uav_9": np.array([1, 0])})
-    with pytest.raises(ValueError, match=r"no action for the live agents \['uav_4'\]"):
+    with pytest.raises(ValueError, match=r"no action for the flying agents \['uav_4'\]"):
         env.step({a: v for a, v in good.items() if a != "uav_4"})
     assert env.core.slot[0] == 0  # nothing was stepped by a rejected call
 
@@ -269,11 +269,11 @@ def test_gym_reward_is_the_mean_over_flying_uavs_and_termination_semantics():
         env.reset(seed=seed)
         done = False
         while not done:
-            alive_before = env.core.alive[0].copy()
+            flying_before = env.core.flying[0].copy()
             obs, reward, terminated, truncated, info = env.step(rng.integers(0, 5, size=10))
-            flying = info["alive"]
-            np.testing.assert_array_equal(flying, alive_before)
-            per_uav = info["r_tran"] + info["r_tele"]
+            flying = info["acted"]
+            np.testing.assert_array_equal(flying, flying_before)
+            per_uav = info["r_tran"] + info["r_comm"]
             # the mean over the UAVs that flew in this step, not over all five
             assert reward == pytest.approx(per_uav[flying].mean())
             assert not per_uav[~flying].any()
@@ -304,12 +304,12 @@ def test_gym_bad_actions():
 
 def test_check_actions_ignores_dead_uavs_and_names_the_culprit():
     a = np.array([[[1, 0], [9, 9]], [[1, 2], [3, 6]]])
-    live = np.array([[True, False], [True, True]])
+    flying = np.array([[True, False], [True, True]])
     # env copy 0's UAV 1 is dead: its (9, 9) is ignored; env copy 1's UAV 1 has candidate 6 >= n_rf = 5
     with pytest.raises(ValueError, match=r"communication action 6 of UAV 1 \(env copy 1\)"):
-        check_actions(a, live, DIMS)
-    live[1, 1] = False
-    assert check_actions(a, live, DIMS).dtype == np.int64
+        check_actions(a, flying, DIMS)
+    flying[1, 1] = False
+    assert check_actions(a, flying, DIMS).dtype == np.int64
 
 
 def test_make_vec_steps_with_same_step_autoreset():
@@ -432,8 +432,8 @@ def test_sb3_ppo_and_maskable_ppo_train_a_few_thousand_steps():
     for _ in range(SHORT.episode.duration):
         mask = single.action_masks()
         action, _ = masked.predict(obs, action_masks=mask, deterministic=True)
-        tele = mask.reshape(5, -1)[:, 5:]
-        assert all(tele[k, action[2 * k + 1]] for k in range(5) if tele[k].any())  # never a masked BS
+        comm = mask.reshape(5, -1)[:, 5:]
+        assert all(comm[k, action[2 * k + 1]] for k in range(5) if comm[k].any())  # never a masked BS
         obs, _, terminated, truncated, _ = single.step(action)
         if terminated or truncated:
             break

@@ -86,13 +86,15 @@ def test_stable_never_moves_a_staying_candidate():
 def test_exit_hysteresis_keeps_only_the_serving_bs():
     d3d = np.array([[[300.0, 400.0, 500.0]]])
     sir = np.array([[[-11.0, -12.0, -5.0]]])
-    alive = np.ones((1, 1), bool)
-    assert candidate_sets(d3d, sir, alive, 3, 1000.0, -10.0).tolist() == [[[2, NO, NO]]]
+    flying = np.ones((1, 1), bool)
+    assert candidate_sets(d3d, sir, flying, 3, 1000.0, -10.0).tolist() == [[[2, NO, NO]]]
     # serving BS 0 at -11 dB stays a candidate with a 2 dB hysteresis; BS 1 (not serving) does not enter
-    kept = candidate_sets(d3d, sir, alive, 3, 1000.0, -10.0, np.array([[0]]), 2.0)
+    kept = candidate_sets(d3d, sir, flying, 3, 1000.0, -10.0, np.array([[0]]), 2.0)
     assert kept.tolist() == [[[0, 2, NO]]]
     # below gamma_th minus the hysteresis it leaves
-    assert candidate_sets(d3d, sir, alive, 3, 1000.0, -10.0, np.array([[1]]), 1.5).tolist() == [[[2, NO, NO]]]
+    assert candidate_sets(d3d, sir, flying, 3, 1000.0, -10.0, np.array([[1]]), 1.5).tolist() == [
+        [[2, NO, NO]]
+    ]
 
 
 def test_exit_hysteresis_in_the_env():
@@ -120,8 +122,8 @@ def test_per_event_cost_changes_the_learners_reward_only():
         np.testing.assert_array_equal(res.serving, res_plain.serving)  # the same episodes
         served = res.serving >= 0
         link = np.take_along_axis(sir_db, np.maximum(res.serving, 0)[..., None], axis=2)[..., 0]
-        want = np.where(served & res.valid, normalised_rate(link) * (1 - 0.5 * res.handover), 0.0)
-        np.testing.assert_allclose(res.r_tele, want, rtol=1e-6, atol=1e-7)
+        want = np.where(served & res.acted, normalised_rate(link) * (1 - 0.5 * res.handover), 0.0)
+        np.testing.assert_allclose(res.r_comm, want, rtol=1e-6, atol=1e-7)
         handovers += res.handover.sum()
     assert handovers > 20
     # the metrics count Eq. 14 whatever the learner is given
@@ -134,11 +136,11 @@ def test_cap_never_lets_a_uav_exceed_v():
         capped = _cfg(**{"uavs.target_speed_mode": "cap", "uavs.target_speed": v})
         top = 0.0
         for _, core, res in _fly(capped, make_policy("random", seed=5), n_envs=8):
-            top = max(top, float(core.traffic.speed[:, : core.n_uavs][res.valid].max()))
+            top = max(top, float(core.traffic.speed[:, : core.n_uavs][res.acted].max()))
         assert v - 0.5 < top <= v + 1e-9
     free = 0.0
     for _, core, res in _fly(_cfg(), make_policy("random", seed=5), n_envs=8):
-        free = max(free, float(core.traffic.speed[:, : core.n_uavs][res.valid].max()))
+        free = max(free, float(core.traffic.speed[:, : core.n_uavs][res.acted].max()))
     assert free > 15.0  # the same actions without the cap fly faster than v = 10
 
 

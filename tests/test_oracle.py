@@ -20,16 +20,16 @@ from skylane.radio import normalised_rate
 REF = 5.0
 
 
-def _one_uav(cand, sir, alive):
+def _one_uav(cand, sir, flying):
     """[T, K] inputs of one UAV -> the [T, 1, 1, K] layout of the oracle."""
     return (
         np.asarray(cand)[:, None, None],
         np.asarray(sir, float)[:, None, None],
-        np.asarray(alive)[:, None, None],
+        np.asarray(flying)[:, None, None],
     )
 
 
-def _score(seq, cand, sir, alive):
+def _score(seq, cand, sir, flying):
     """Eq. 14 summed over an episode for one association sequence, counting handovers as the env does."""
     handovers, prev, ret = 0, -1, 0.0
     for t, b in enumerate(seq):
@@ -42,15 +42,15 @@ def _score(seq, cand, sir, alive):
     return ret, handovers
 
 
-def _brute(cand, sir, alive):
+def _brute(cand, sir, flying):
     """Every sequence that serves the UAV whenever it has a candidate: (best, its fewest handovers, fewest overall)."""
     options = []
     for t in range(len(cand)):
-        c = [b for b in cand[t] if b >= 0] if alive[t] else []
+        c = [b for b in cand[t] if b >= 0] if flying[t] else []
         options.append(c or [-1])
     best, best_h, fewest = -1.0, 0, 10**9
     for seq in itertools.product(*options):
-        ret, h = _score(seq, cand, sir, alive)
+        ret, h = _score(seq, cand, sir, flying)
         fewest = min(fewest, h)
         if ret > best + 1e-12 or (abs(ret - best) <= 1e-12 and h < best_h):
             best, best_h = ret, h
@@ -67,23 +67,23 @@ def _case(draw):
         n = draw(st.integers(0, K))
         cand[t, :n] = draw(st.permutations(range(n_bs)))[:n]
     sir = np.array(draw(st.lists(st.floats(-15, 15), min_size=T * K, max_size=T * K))).reshape(T, K)
-    alive = np.array(draw(st.lists(st.booleans(), min_size=T, max_size=T)))
-    return cand, sir, alive
+    flying = np.array(draw(st.lists(st.booleans(), min_size=T, max_size=T)))
+    return cand, sir, flying
 
 
 @settings(max_examples=300, deadline=None)
 @given(_case())
 def test_the_oracle_is_the_brute_force_optimum(case):
-    cand, sir, alive = case
-    best, handovers = best_comm_return(*_one_uav(cand, sir, alive), sir_ref_db=REF)
-    fewest = fewest_handovers(_one_uav(cand, sir, alive)[0], _one_uav(cand, sir, alive)[2])
-    want, want_h, want_fewest = _brute(cand, sir, alive)
+    cand, sir, flying = case
+    best, handovers = best_comm_return(*_one_uav(cand, sir, flying), sir_ref_db=REF)
+    fewest = fewest_handovers(_one_uav(cand, sir, flying)[0], _one_uav(cand, sir, flying)[2])
+    want, want_h, want_fewest = _brute(cand, sir, flying)
     assert best[0, 0] == pytest.approx(want, abs=1e-12)
     assert handovers[0, 0] == want_h
     assert fewest[0, 0] == want_fewest
     # the sequence it returns earns what it says, with the handovers it says
-    seq = best_association(*_one_uav(cand, sir, alive), sir_ref_db=REF)[:, 0, 0]
-    assert _score(seq, cand, sir, alive) == (pytest.approx(want, abs=1e-12), want_h)
+    seq = best_association(*_one_uav(cand, sir, flying), sir_ref_db=REF)[:, 0, 0]
+    assert _score(seq, cand, sir, flying) == (pytest.approx(want, abs=1e-12), want_h)
 
 
 def _r(sir_db):
@@ -140,7 +140,7 @@ def test_a_ping_pong_that_does_not_pay():
 
 
 def test_bad_shapes_are_named():
-    with pytest.raises(ValueError, match="alive has shape"):
+    with pytest.raises(ValueError, match="flying has shape"):
         best_comm_return(np.zeros((3, 1, 1, 2), int), np.zeros((3, 1, 1, 2)), np.ones((3, 1), bool))
     with pytest.raises(ValueError, match="expected \\[T, E, U, K\\]"):
         fewest_handovers(np.zeros((3, 2), int), np.ones((3,), bool))
@@ -148,40 +148,40 @@ def test_bad_shapes_are_named():
 
 def _fly(core, seed, choose):
     """One episode per env copy on the autopilot (its trajectories do not depend on the association); ``choose(t,
-    core)`` gives the tele action. Returns the recorded (cand, sir, alive) and the per-UAV comm return."""
+    core)`` gives the comm action. Returns the recorded (cand, sir, flying) and the per-UAV comm return."""
     core.reset(seed)
     E, U = core.n_envs, core.n_uavs
-    cands, sirs, alives, ret = [], [], [], np.zeros((E, U))
+    cands, sirs, flyings, ret = [], [], [], np.zeros((E, U))
     done = np.zeros(E, bool)
     t = 0
     while not done.all():
-        live = core.alive & ~done[:, None]
+        flying_now = core.flying & ~done[:, None]
         cands.append(core.cand.copy())
         sirs.append(np.take_along_axis(core.sir_db, np.maximum(core.cand, 0), axis=2))
-        alives.append(live)
+        flyings.append(flying_now)
         actions = np.ones((E, U, 2), dtype=np.int64)
         actions[..., 1] = choose(t, core)
         res = core.step(actions, np.ones((E, U), bool))
-        ret += np.where(live, res.r_tele, 0.0)
+        ret += np.where(flying_now, res.r_comm, 0.0)
         done |= res.episode_done
         t += 1
-    return (np.stack(cands), np.stack(sirs), np.stack(alives)), ret
+    return (np.stack(cands), np.stack(sirs), np.stack(flyings)), ret
 
 
 def test_replaying_the_optimal_sequence_in_the_env_earns_the_optimum():
     cfg = with_overrides(SkylaneConfig(), {"episode.duration": 15})
     core = AerialHighwayCore(cfg, n_envs=4)
     sdb = make_policy("sdb")
-    (cand, sir, alive), _ = _fly(
-        core, 7, lambda t, c: sdb.tele(c.state, c.action_mask(), c.config.association.quota)
+    (cand, sir, flying), _ = _fly(
+        core, 7, lambda t, c: sdb.comm(c.state, c.action_mask(), c.config.association.quota)
     )
-    best, _ = best_comm_return(cand, sir, alive)
-    seq = best_association(cand, sir, alive)
+    best, _ = best_comm_return(cand, sir, flying)
+    seq = best_association(cand, sir, flying)
 
     def follow(t, c):
         hit = c.cand == seq[t][..., None]
         assert (
-            hit.any(axis=2) | (seq[t] < 0) | ~c.alive
+            hit.any(axis=2) | (seq[t] < 0) | ~c.flying
         ).all()  # the same trajectories: the BS is a candidate
         return np.argmax(hit, axis=2)
 

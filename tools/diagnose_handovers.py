@@ -31,8 +31,8 @@ def diagnose(policy, config, episodes: int, seed: int, learner=None) -> dict[str
     obs, mask = core.reset(evaluation_seed(seed, 0))
     slots = voluntary = forced = 0
     sir_gain, q_margin, q_spread = [], [], []
-    while core.alive.any():
-        alive, old, cand, sir = core.alive.copy(), core.serving.copy(), core.cand.copy(), core.sir_db.copy()
+    while core.flying.any():
+        flying, old, cand, sir = core.flying.copy(), core.serving.copy(), core.cand.copy(), core.sir_db.copy()
         actions, autopilot = policy.act(core, obs, mask)
         q = None
         if learner is not None:
@@ -46,11 +46,11 @@ def diagnose(policy, config, episodes: int, seed: int, learner=None) -> dict[str
                 )
             # the scale a margin is read against: max - min comm Q over the valid candidates of each flying UAV
             valid = mask[..., -cand.shape[-1] :]
-            for e, k in zip(*np.nonzero(alive & (valid.sum(-1) >= 2)), strict=True):
+            for e, k in zip(*np.nonzero(flying & (valid.sum(-1) >= 2)), strict=True):
                 values = q[e, k, : cand.shape[-1]][valid[e, k]]
                 q_spread.append(values.max() - values.min())
         res = core.step(actions, autopilot)
-        for e, k in zip(*np.nonzero(alive), strict=True):
+        for e, k in zip(*np.nonzero(flying), strict=True):
             slots += 1
             if not res.handover[e, k]:
                 continue

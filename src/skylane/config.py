@@ -197,7 +197,7 @@ class RadioConfig(_Section):
 class AssociationConfig(_Section):
     """Candidates, weighted rate, quota and handover accounting (docs/MODEL.md section 4)."""
 
-    n_rf: int = param(5, lo=1, hi=64, doc="candidate BSs per UAV (the tele action size)")
+    n_rf: int = param(5, lo=1, hi=64, doc="candidate BSs per UAV (the comm action size)")
     d_th_m: float = param(1000.0, lo=0.0, lo_open=True, doc="maximal BS-UAV distance d_th (3D), m")
     gamma_th_db: float = param(-10.0, lo=-100.0, hi=100.0, doc="candidate SIR threshold gamma_th, dB")
     quota: int = param(5, lo=1, hi=1000, doc="UAVs a BS serves at most (Q)")
@@ -209,7 +209,7 @@ class AssociationConfig(_Section):
         "wr",
         choices=("wr", "serving_first", "stable"),
         option=True,
-        doc="the tele action's index order: wr (by weighted rate, the paper); serving_first (the serving BS at "
+        doc="the comm action's index order: wr (by weighted rate, the paper); serving_first (the serving BS at "
         "index 0, the rest by WR); stable (a candidate keeps its index while it stays one, new ones fill free "
         "indices by WR)",
     )
@@ -228,13 +228,13 @@ class RewardConfig(_Section):
 
     w1: float = param(0.3, lo=0.0, hi=1.0, doc="speed weight of r_tran")
     w2: float = param(0.7, lo=0.0, hi=1.0, doc="collision weight of r_tran")
-    w3: float = param(1.0, lo=0.0, hi=1.0, doc="weight of r_tele")
+    w3: float = param(1.0, lo=0.0, hi=1.0, doc="weight of r_comm")
     sir_ref_db: float = param(5.0, lo=-50.0, hi=50.0, doc="SIR at which the normalised rate R~ reaches 1, dB")
     handover_cost: str = param(
         "cumulative",
         choices=HANDOVER_COSTS,
         option=True,
-        doc="what r_tele charges for handovers: cumulative (Eq. 14, R~ (1 - min(1, H / t))) or per_event "
+        doc="what r_comm charges for handovers: cumulative (Eq. 14, R~ (1 - min(1, H / t))) or per_event "
         "(R~ (1 - c eta), c = handover_penalty, only in the slot of a handover); metrics always use Eq. 14",
     )
     handover_penalty: float = param(0.5, lo=0.0, hi=1.0, option=True, doc="c of handover_cost = 'per_event'")
@@ -305,7 +305,7 @@ class DQNConfig(_Section):
     branch_rewards: str = param(
         "sum",
         choices=("sum", "split"),
-        doc="sum: r_tran + r_tele (Eq. 16); split: the transport branch learns r_tran, the tele branch r_tele "
+        doc="sum: r_tran + r_comm (Eq. 16); split: the transport branch learns r_tran, the comm branch r_comm "
         "(needs value_streams = 'per_branch')",
     )
     value_streams: str = param(
@@ -318,7 +318,7 @@ class DQNConfig(_Section):
     def _check(self) -> None:
         if not self.hidden:
             raise ConfigError("hidden", [], "at least one trunk width, e.g. [256, 256]")
-        # one V(s) cannot equal both the transport and the tele return, and Q_d(s, a*) = V(s) in every branch:
+        # one V(s) cannot equal both the transport and the comm return, and Q_d(s, a*) = V(s) in every branch:
         # split branch rewards are well-posed only with a value stream per branch
         if self.branch_rewards == "split" and self.value_streams != "per_branch":
             raise ConfigError(

@@ -16,7 +16,7 @@ Where a BS can overflow (``n_uavs > quota``) the programme ignores the quota: it
 not necessarily reachable. Every result carries ``oracle_exact`` to say which (skylane.agents.evaluation).
 
 Inputs are the candidate lists the UAVs observed, slot by slot, as the core exposes them before each step
-(``core.cand``, ``core.sir_db`` read at the candidates, ``core.alive``): shapes [T, E, U, K], -1 padded.
+(``core.cand``, ``core.sir_db`` read at the candidates, ``core.flying``): shapes [T, E, U, K], -1 padded.
 """
 
 from __future__ import annotations
@@ -32,11 +32,11 @@ __all__ = ["best_association", "best_comm_return", "fewest_handovers"]
 _NEG = -np.inf
 
 
-def _check(cand: np.ndarray, alive: np.ndarray, sir_db: np.ndarray | None = None) -> None:
+def _check(cand: np.ndarray, flying: np.ndarray, sir_db: np.ndarray | None = None) -> None:
     if cand.ndim != 4:
         raise ValueError(f"cand has shape {cand.shape}: expected [T, E, U, K]")
-    if alive.shape != cand.shape[:3]:
-        raise ValueError(f"alive has shape {alive.shape}: expected {cand.shape[:3]} ([T, E, U] of cand)")
+    if flying.shape != cand.shape[:3]:
+        raise ValueError(f"flying has shape {flying.shape}: expected {cand.shape[:3]} ([T, E, U] of cand)")
     if sir_db is not None and sir_db.shape != cand.shape:
         raise ValueError(f"sir_db has shape {sir_db.shape}: expected {cand.shape} (the shape of cand)")
 
@@ -78,7 +78,7 @@ def _prune(value, n_h, K):
 
 
 @nb.njit(cache=True)
-def _best_kernel(cand, gain, alive, best, handovers, seq):
+def _best_kernel(cand, gain, flying, best, handovers, seq):
     """The dynamic programme of the module docstring for every (env copy, UAV).
 
     State s at slot t: 0..K-1 = served by candidate s of slot t, K = not served (before the first slot, after an
@@ -110,7 +110,7 @@ def _best_kernel(cand, gain, alive, best, handovers, seq):
                     for h in range(n_h + 1):  # n_h itself too: the next slot may read one h further
                         nxt[s, h] = _NEG
                 served = False
-                if alive[t, e, u]:
+                if flying[t, e, u]:
                     for i in range(K):
                         if cand[t, e, u, i] != NO_BS:
                             served = True
@@ -176,12 +176,12 @@ def _best_kernel(cand, gain, alive, best, handovers, seq):
                     s = p
 
 
-def _solve(cand, sir_db, alive, sir_ref_db, w3):
+def _solve(cand, sir_db, flying, sir_ref_db, w3):
     cand = np.ascontiguousarray(cand, dtype=np.int64)
     sir_db = np.asarray(sir_db, dtype=np.float64)
-    alive = np.ascontiguousarray(alive, dtype=np.bool_)
-    _check(cand, alive, sir_db)
-    valid = (cand != NO_BS) & alive[..., None]
+    flying = np.ascontiguousarray(flying, dtype=np.bool_)
+    _check(cand, flying, sir_db)
+    valid = (cand != NO_BS) & flying[..., None]
     gain = np.zeros(cand.shape)
     gain[valid] = w3 * normalised_rate(sir_db[valid], sir_ref_db)
     T, E, U, _ = cand.shape
@@ -189,33 +189,33 @@ def _solve(cand, sir_db, alive, sir_ref_db, w3):
     handovers = np.zeros((E, U), dtype=np.int64)
     seq = np.full((T, E, U), NO_BS, dtype=np.int64)
     if T:
-        _best_kernel(cand, gain, alive, best, handovers, seq)
+        _best_kernel(cand, gain, flying, best, handovers, seq)
     return best, handovers, seq
 
 
 def best_comm_return(
-    cand: np.ndarray, sir_db: np.ndarray, alive: np.ndarray, sir_ref_db: float = 5.0, w3: float = 1.0
+    cand: np.ndarray, sir_db: np.ndarray, flying: np.ndarray, sir_ref_db: float = 5.0, w3: float = 1.0
 ) -> tuple[np.ndarray, np.ndarray]:
     """The highest communication return (Eq. 14 summed over slots 1..T) of any association sequence.
 
     ``cand`` int [T, E, U, K]: the candidate BS ids each UAV observed at slot t (-1 padded); ``sir_db`` [T, E, U, K]:
-    their SIR (Eq. 9); ``alive`` bool [T, E, U]: the UAV was flying in slot t. Returns (``best`` float [E, U],
+    their SIR (Eq. 9); ``flying`` bool [T, E, U]: the UAV was flying in slot t. Returns (``best`` float [E, U],
     ``handovers`` int [E, U]: the handovers of one optimal sequence, the fewest among the optimal ones). Exact where
     no BS can overflow; an upper bound otherwise (see the module docstring).
     """
-    best, handovers, _ = _solve(cand, sir_db, alive, sir_ref_db, w3)
+    best, handovers, _ = _solve(cand, sir_db, flying, sir_ref_db, w3)
     return best, handovers
 
 
 def best_association(
-    cand: np.ndarray, sir_db: np.ndarray, alive: np.ndarray, sir_ref_db: float = 5.0, w3: float = 1.0
+    cand: np.ndarray, sir_db: np.ndarray, flying: np.ndarray, sir_ref_db: float = 5.0, w3: float = 1.0
 ) -> np.ndarray:
     """One optimal association sequence of :func:`best_comm_return`: the serving BS id [T, E, U] (-1: none)."""
-    return _solve(cand, sir_db, alive, sir_ref_db, w3)[2]
+    return _solve(cand, sir_db, flying, sir_ref_db, w3)[2]
 
 
 @nb.njit(cache=True)
-def _fewest_kernel(cand, alive, out):
+def _fewest_kernel(cand, flying, out):
     T, E, U, K = cand.shape
     big = 1 << 40
     cost = np.empty(K + 1, dtype=np.int64)
@@ -227,7 +227,7 @@ def _fewest_kernel(cand, alive, out):
             for t in range(T):
                 nxt[:] = big
                 served = False
-                if alive[t, e, u]:
+                if flying[t, e, u]:
                     for i in range(K):
                         if cand[t, e, u, i] != NO_BS:
                             served = True
@@ -250,16 +250,16 @@ def _fewest_kernel(cand, alive, out):
             out[e, u] = cost.min()
 
 
-def fewest_handovers(cand: np.ndarray, alive: np.ndarray) -> np.ndarray:
+def fewest_handovers(cand: np.ndarray, flying: np.ndarray) -> np.ndarray:
     """The fewest handovers [E, U] of any sequence that is served in every slot with a candidate.
 
     Shapes as :func:`best_comm_return`. A slot without a candidate is an outage whatever the policy; re-attaching
     after it is no handover. This is the floor of the HO count of every policy flying these trajectories.
     """
     cand = np.ascontiguousarray(cand, dtype=np.int64)
-    alive = np.ascontiguousarray(alive, dtype=np.bool_)
-    _check(cand, alive)
+    flying = np.ascontiguousarray(flying, dtype=np.bool_)
+    _check(cand, flying)
     out = np.zeros(cand.shape[1:3], dtype=np.int64)
     if cand.shape[0]:
-        _fewest_kernel(cand, alive, out)
+        _fewest_kernel(cand, flying, out)
     return out

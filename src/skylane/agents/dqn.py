@@ -99,11 +99,11 @@ def branching_target(
 
     ``next_q`` [B, D] holds Q_d^-(s', a*_d), the greedy next sub-action of each branch evaluated by the
     evaluation net; ``terminated`` [B] is 1 for a collided UAV only: a time-limit truncation still bootstraps.
-    With ``split = False``, ``rewards`` [B] is r_tran + r_tele and every branch regresses on the same y
+    With ``split = False``, ``rewards`` [B] is r_tran + r_comm and every branch regresses on the same y
     ([B, 1]). With ``split = True`` (the branch_rewards = "split" ablation), ``rewards`` [B, D] holds each
     branch's own reward and each branch bootstraps from its own next value (the BDQ paper's independent-target
     variant), since a branch that learns only r_tran estimates a transport return that must not mix with the
-    tele one.
+    comm one.
     """
     not_done = 1.0 - terminated.to(next_q.dtype)
     if split:
@@ -129,10 +129,10 @@ def branch_td_loss(q_taken: torch.Tensor, target: torch.Tensor, kind: str = "mse
 
 @dataclass(frozen=True)
 class ActionLayout:
-    """How one UAV's environment action (a_tran, a_tele) and its mask map onto the learner's branches.
+    """How one UAV's environment action (a_tran, a_comm) and its mask map onto the learner's branches.
 
     ``action_dims`` = (5, n_rf), the environment's. Branching (BDQN / BDDQN): two branches, the action itself.
-    Joint (DDQN): one branch, joint index a_tran * n_rf + a_tele, valid when both parts are valid.
+    Joint (DDQN): one branch, joint index a_tran * n_rf + a_comm, valid when both parts are valid.
 
     Branches of unequal sizes are held as one padded tensor [N, D, width], width = the largest branch; the
     entries past a branch's size are masked like invalid sub-actions, so every branch is handled by the same
@@ -144,28 +144,28 @@ class ActionLayout:
 
     @property
     def branch_sizes(self) -> tuple[int, ...]:
-        n_tran, n_tele = self.action_dims
-        return (n_tran * n_tele,) if self.joint else (n_tran, n_tele)
+        n_tran, n_comm = self.action_dims
+        return (n_tran * n_comm,) if self.joint else (n_tran, n_comm)
 
     @property
     def width(self) -> int:
         return max(self.branch_sizes)
 
     def branch_masks(self, mask: torch.Tensor) -> torch.Tensor:
-        """Env mask bool [N, n_tran + n_tele] -> branch masks bool [N, D, width] (padding False).
+        """Env mask bool [N, n_tran + n_comm] -> branch masks bool [N, D, width] (padding False).
 
         A dimension with no valid sub-action at all (a UAV with no candidate BS) is treated as all-valid, so
         its argmax and dueling baseline stay defined; whatever it picks, the core disconnects that UAV anyway.
         """
-        n_tran, n_tele = self.action_dims
-        tran, tele = mask[:, :n_tran], mask[:, n_tran : n_tran + n_tele]
+        n_tran, n_comm = self.action_dims
+        tran, comm = mask[:, :n_tran], mask[:, n_tran : n_tran + n_comm]
         tran = tran | ~tran.any(dim=1, keepdim=True)
-        tele = tele | ~tele.any(dim=1, keepdim=True)
+        comm = comm | ~comm.any(dim=1, keepdim=True)
         if self.joint:
-            return (tran[:, :, None] & tele[:, None, :]).reshape(-1, 1, n_tran * n_tele)
+            return (tran[:, :, None] & comm[:, None, :]).reshape(-1, 1, n_tran * n_comm)
         out = torch.zeros(mask.shape[0], 2, self.width, dtype=torch.bool, device=mask.device)
         out[:, 0, :n_tran] = tran
-        out[:, 1, :n_tele] = tele
+        out[:, 1, :n_comm] = comm
         return out
 
     def to_branches(self, actions: Array) -> Array:
@@ -175,12 +175,12 @@ class ActionLayout:
         return actions
 
     def to_env(self, branch_actions: Array) -> Array:
-        """Branch sub-actions [N, D] -> env actions [N, 2] (a_tran, a_tele); numpy or torch."""
+        """Branch sub-actions [N, D] -> env actions [N, 2] (a_tran, a_comm); numpy or torch."""
         if not self.joint:
             return branch_actions
-        n_tele = self.action_dims[1]
+        n_comm = self.action_dims[1]
         joint = branch_actions[:, 0]
-        parts = [joint // n_tele, joint % n_tele]
+        parts = [joint // n_comm, joint % n_comm]
         if isinstance(joint, torch.Tensor):
             return torch.stack(parts, dim=1)
         return np.stack(parts, axis=1)
@@ -285,7 +285,7 @@ class Learner:
             next_q = gather_branches(evaluator, next_actions)
             split = self.agent.dqn.branch_rewards == "split"
             rewards = (
-                torch.stack([batch.r_tran, batch.r_tele], dim=1) if split else batch.r_tran + batch.r_tele
+                torch.stack([batch.r_tran, batch.r_comm], dim=1) if split else batch.r_tran + batch.r_comm
             )
             return branching_target(rewards, batch.terminated, next_q, self.agent.dqn.gamma, split)
 
@@ -454,13 +454,13 @@ class DQN:
 
     def observe(self, obs: np.ndarray, mask: np.ndarray, actions: np.ndarray, result: Any) -> None:
         """Store the flying UAVs' transitions, with the true successor (before any auto-reset)."""
-        flying = result.valid.reshape(-1)
+        flying = result.acted.reshape(-1)
 
         def per_uav(x: np.ndarray) -> np.ndarray:
             return x.reshape(-1, *x.shape[2:])[flying]
 
         self.replay.add(
-            per_uav(obs), per_uav(mask), per_uav(actions), per_uav(result.r_tran), per_uav(result.r_tele),
+            per_uav(obs), per_uav(mask), per_uav(actions), per_uav(result.r_tran), per_uav(result.r_comm),
             per_uav(result.next_obs), per_uav(result.next_mask), per_uav(result.terminated),
             per_uav(result.truncated),
         )  # fmt: skip

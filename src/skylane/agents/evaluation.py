@@ -107,7 +107,7 @@ class _Trajectories:
         self.slots = 0
         self.cand = np.empty((slots, E, U, core.n_rf), dtype=np.int64)
         self.sir_db = np.empty((slots, E, U, core.n_rf))
-        self.alive = np.empty((slots, E, U), dtype=bool)
+        self.flying = np.empty((slots, E, U), dtype=bool)
         self._rows = (np.arange(E * U) * core.n_bs).reshape(E, U, 1)  # flat index of link (e, k, BS 0)
 
     def record(self, core: Any, counted: np.ndarray) -> None:
@@ -117,7 +117,7 @@ class _Trajectories:
         self.sir_db[t] = core.sir_db.reshape(-1)[
             self._rows + np.maximum(core.cand, 0)
         ]  # padding: read, unused
-        np.logical_and(core.alive, counted[:, None], out=self.alive[t])
+        np.logical_and(core.flying, counted[:, None], out=self.flying[t])
         self.slots += 1
 
     def bounds(self, config: SkylaneConfig) -> list[dict[str, Any]]:
@@ -126,12 +126,12 @@ class _Trajectories:
         from skylane.oracle import best_comm_return, fewest_handovers
 
         T = self.slots
-        cand, alive = self.cand[:T], self.alive[:T]
-        best, _ = best_comm_return(cand, self.sir_db[:T], alive, config.reward.sir_ref_db, config.reward.w3)
-        fewest = fewest_handovers(cand, alive)
+        cand, flying = self.cand[:T], self.flying[:T]
+        best, _ = best_comm_return(cand, self.sir_db[:T], flying, config.reward.sir_ref_db, config.reward.w3)
+        fewest = fewest_handovers(cand, flying)
         exact = config.uavs.n_uavs <= config.association.quota
         oracle = best.mean(axis=1).tolist()
-        min_rate = (fewest.sum(axis=1) / np.maximum(alive.sum(axis=(0, 2)), 1)).tolist()
+        min_rate = (fewest.sum(axis=1) / np.maximum(flying.sum(axis=(0, 2)), 1)).tolist()
         return [
             {"comm_oracle": c, "min_ho_rate": m, "oracle_exact": exact}
             for c, m in zip(oracle, min_rate, strict=True)

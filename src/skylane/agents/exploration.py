@@ -2,7 +2,7 @@
 
 Each branch explores on its own coin (the BDQ paper's independent per-branch exploration): with probability
 epsilon a branch's sub-action is replaced by a uniformly random *unmasked* one. For DDQN the single joint
-branch has a single coin, and a random valid joint action is a random valid (transport, tele) pair.
+branch has a single coin, and a random valid joint action is a random valid (transport, comm) pair.
 """
 
 from __future__ import annotations

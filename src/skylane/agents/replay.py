@@ -1,7 +1,7 @@
 """The shared replay buffer of per-UAV transitions (docs/MODEL.md section 7: one buffer for all UAVs).
 
 A NumPy ring buffer with uniform sampling from its own seeded generator, as CleanRL / Stable-Baselines3 do.
-Each row is one live UAV's slot: obs, the action mask it acted under, (a_tran, a_tele), (r_tran, r_tele), the
+Each row is one flying UAV's slot: obs, the action mask it acted under, (a_tran, a_comm), (r_tran, r_comm), the
 true successor obs and mask (before any auto-reset), terminated and truncated kept apart.
 """
 
@@ -21,17 +21,19 @@ class Batch:
     """A minibatch of per-UAV transitions as tensors (see :class:`skylane.agents.replay.ReplayBuffer`)."""
 
     obs: torch.Tensor  # float32 [B, obs_dim]
-    mask: torch.Tensor  # bool [B, n_tran + n_tele], the mask the action was chosen under
-    actions: torch.Tensor  # int64 [B, 2] (a_tran, a_tele)
+    mask: torch.Tensor  # bool [B, n_tran + n_comm], the mask the action was chosen under
+    actions: torch.Tensor  # int64 [B, 2] (a_tran, a_comm)
     r_tran: torch.Tensor  # float32 [B]
-    r_tele: torch.Tensor  # float32 [B]
+    r_comm: torch.Tensor  # float32 [B]
     next_obs: torch.Tensor  # float32 [B, obs_dim]
-    next_mask: torch.Tensor  # bool [B, n_tran + n_tele]
+    next_mask: torch.Tensor  # bool [B, n_tran + n_comm]
     terminated: torch.Tensor  # bool [B]: collided; no bootstrap
     truncated: torch.Tensor  # bool [B]: time limit; kept for analysis, bootstraps like a flying UAV
 
 
-_FIELDS = ("obs", "mask", "actions", "r_tran", "r_tele", "next_obs", "next_mask", "terminated", "truncated")
+# replay fields renamed since checkpoints were first written -> their name there (skylane 0.1's)
+_LEGACY = {"r_comm": "r_tele"}
+_FIELDS = ("obs", "mask", "actions", "r_tran", "r_comm", "next_obs", "next_mask", "terminated", "truncated")
 
 
 class ReplayBuffer:
@@ -46,7 +48,7 @@ class ReplayBuffer:
         self.mask = np.zeros((capacity, mask_dim), bool)
         self.actions = np.zeros((capacity, 2), np.int64)
         self.r_tran = np.zeros(capacity, np.float32)
-        self.r_tele = np.zeros(capacity, np.float32)
+        self.r_comm = np.zeros(capacity, np.float32)
         self.next_obs = np.zeros((capacity, obs_dim), np.float32)
         self.next_mask = np.zeros((capacity, mask_dim), bool)
         self.terminated = np.zeros(capacity, bool)
@@ -64,14 +66,14 @@ class ReplayBuffer:
         mask: np.ndarray,
         actions: np.ndarray,
         r_tran: np.ndarray,
-        r_tele: np.ndarray,
+        r_comm: np.ndarray,
         next_obs: np.ndarray,
         next_mask: np.ndarray,
         terminated: np.ndarray,
         truncated: np.ndarray,
     ) -> None:
         """Append N transitions (each argument has leading dimension N), overwriting the oldest when full."""
-        values = (obs, mask, actions, r_tran, r_tele, next_obs, next_mask, terminated, truncated)
+        values = (obs, mask, actions, r_tran, r_comm, next_obs, next_mask, terminated, truncated)
         n = len(obs)
         if n == 0:
             return
@@ -104,5 +106,7 @@ class ReplayBuffer:
             raise ValueError(f"replay capacity {self.capacity} != checkpoint's {state['capacity']}")
         self.size, self.pos = int(state["size"]), int(state["pos"])
         for name in _FIELDS:
-            getattr(self, name)[: self.size] = state[name].numpy()
+            getattr(self, name)[: self.size] = state[
+                _LEGACY.get(name, name) if name not in state else name
+            ].numpy()
         self.rng.bit_generator.state = state["rng"]

@@ -9,14 +9,14 @@ NO_BS = -1  # padding of candidate lists and the serving BS of a disconnected UA
 
 
 @nb.njit(cache=True)
-def _candidate_sets(d3d, sir_db, alive, n_rf, d_th, gamma_th, serving, exit_hysteresis, out):
+def _candidate_sets(d3d, sir_db, flying, n_rf, d_th, gamma_th, serving, exit_hysteresis, out):
     n_envs, n_uavs, n_bs = d3d.shape
     order = np.empty(n_bs, dtype=np.int64)
     for e in range(n_envs):
         for k in range(n_uavs):
             for s in range(n_rf):
                 out[e, k, s] = NO_BS
-            if not alive[e, k]:
+            if not flying[e, k]:
                 continue
             order[:] = np.argsort(d3d[e, k], kind="mergesort")  # nearest first; stable, so ties by BS index
             s = 0
@@ -33,7 +33,7 @@ def _candidate_sets(d3d, sir_db, alive, n_rf, d_th, gamma_th, serving, exit_hyst
 def candidate_sets(
     d3d_m: np.ndarray,
     sir_db: np.ndarray,
-    alive: np.ndarray,
+    flying: np.ndarray,
     n_rf: int,
     d_th_m: float,
     gamma_th_db: float,
@@ -42,8 +42,8 @@ def candidate_sets(
 ) -> np.ndarray:
     """B_k(t): the ``n_rf`` nearest BSs with d3D <= d_th and SIR >= gamma_th (paper section II-C), nearest first.
 
-    Shapes: d3d_m, sir_db [E, U, B]; alive [E, U]. Returns BS indices [E, U, n_rf], padded with -1; a UAV that is not
-    alive has no candidates. With ``exit_hysteresis_db`` (association.exit_hysteresis_db, not in the paper) the
+    Shapes: d3d_m, sir_db [E, U, B]; flying [E, U]. Returns BS indices [E, U, n_rf], padded with -1; a UAV that is not
+    flying has no candidates. With ``exit_hysteresis_db`` (association.exit_hysteresis_db, not in the paper) the
     UAV's ``serving`` BS [E, U] stays a candidate down to gamma_th minus it, so that a link hovering at the threshold
     (the BS antenna's nulls) does not drop out and back in.
     """
@@ -51,7 +51,15 @@ def candidate_sets(
     if serving is None:
         serving = np.full(d3d_m.shape[:2], NO_BS, dtype=np.int64)
     _candidate_sets(
-        d3d_m, sir_db, alive, n_rf, float(d_th_m), float(gamma_th_db), serving, float(exit_hysteresis_db), out
+        d3d_m,
+        sir_db,
+        flying,
+        n_rf,
+        float(d_th_m),
+        float(gamma_th_db),
+        serving,
+        float(exit_hysteresis_db),
+        out,
     )
     return out
 
@@ -106,7 +114,7 @@ def _rank(cand, wr):
 
 
 def rank_candidates(cand: np.ndarray, wr: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Order each candidate list by WR descending, ties by distance (docs/MODEL.md section 4): the tele action's index.
+    """Order each candidate list by WR descending, ties by distance (docs/MODEL.md section 4): the comm action's index.
 
     ``cand`` must come nearest first (as from :func:`candidate_sets`); padding (-inf WR) sorts last. Returns new arrays.
     """
@@ -152,7 +160,7 @@ def _reorder(cand, wr, serving, previous, stable):
 def order_candidates(
     cand: np.ndarray, wr: np.ndarray, serving: np.ndarray, previous: np.ndarray, order: str
 ) -> tuple[np.ndarray, np.ndarray]:
-    """The tele action's index order (association.candidate_order), from the WR-ranked lists of
+    """The comm action's index order (association.candidate_order), from the WR-ranked lists of
     :func:`rank_candidates`.
 
     - ``"wr"``: by WR (the paper): the serving BS's index moves whenever the WR of others passes it, so "stay" is no

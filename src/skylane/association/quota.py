@@ -34,7 +34,7 @@ def _resolve(choice, cand, wr, order, quota, n_bs, out):
             k = order[e, r]
             out[e, k] = NO_BS
             a = choice[e, k]
-            if a < 0:  # not alive: no action
+            if a < 0:  # not flying: no action
                 continue
             if a < n_rf and cand[e, k, a] != NO_BS and taken[cand[e, k, a]] < quota:
                 out[e, k] = cand[e, k, a]
@@ -55,7 +55,7 @@ def resolve_association(
 
     All UAVs act at once; they are served one by one in ``order`` ([E, U], a permutation per env copy drawn each slot).
     A UAV whose chosen candidate (``choice`` [E, U], an index into its list ``cand`` [E, U, n_rf], of weighted rates
-    ``wr``; -1 for a UAV that is not alive) is full, or whose index is masked, takes its best-WR vacant candidate;
+    ``wr``; -1 for a UAV that is not flying) is full, or whose index is masked, takes its best-WR vacant candidate;
     with none it is disconnected (-1, an outage). No BS ends with more than ``quota`` UAVs.
     """
     out = np.empty(choice.shape, dtype=np.int64)

@@ -3,7 +3,7 @@
 A policy is any object with ``act(core, obs, mask) -> (actions [E, U, 2], autopilot [E, U] or None)``; the learned
 agents implement the same interface, so evaluation has one path. The association rules are functions of the core's
 state (``core.state``, a skylane.env.core.CoreState) and the BS quota: they read its candidate lists (``cand``: BS
-indices in the tele action's WR order, -1 padded) with the link budget of the same geometry (``sir_db``, ``d3d_m``),
+indices in the comm action's WR order, -1 padded) with the link budget of the same geometry (``sir_db``, ``d3d_m``),
 the BS loads (``load``) and the serving BSs (``serving``).
 
 - ``sdb``: the nearest vacant candidate, IDM/MOBIL autopilot transport (the paper's "shortest distance" benchmark);
@@ -60,7 +60,7 @@ def _best_slot(score: np.ndarray, ok: np.ndarray) -> np.ndarray:
     return np.argmax(s, axis=2)
 
 
-# the association rules: (the core's state, the BS quota) -> the tele action [E, U] int64 (a candidate slot)
+# the association rules: (the core's state, the BS quota) -> the comm action [E, U] int64 (a candidate slot)
 def nearest_vacant(state: CoreState, quota: int) -> np.ndarray:
     return _best_slot(-_candidate_values(state, state.d3d_m), _vacant(state, quota))
 
@@ -101,18 +101,18 @@ class RulePolicy:
             raise ValueError(f"transport rule {self.transport!r} is unknown: allowed {', '.join(TRANSPORTS)}")
         self.rng = np.random.default_rng(self.seed)
 
-    def tele(self, state: CoreState, mask: np.ndarray, quota: int) -> np.ndarray:
-        """The tele action [E, U] (a candidate slot) of every UAV, from the core's state and its BS quota."""
+    def comm(self, state: CoreState, mask: np.ndarray, quota: int) -> np.ndarray:
+        """The comm action [E, U] (a candidate slot) of every UAV, from the core's state and its BS quota."""
         if self.association == "random":
-            tele_mask = mask[..., 5:]
-            u = np.where(tele_mask, self.rng.random(tele_mask.shape), -1.0)
+            comm_mask = mask[..., 5:]
+            u = np.where(comm_mask, self.rng.random(comm_mask.shape), -1.0)
             return np.argmax(u, axis=2)
         return _ASSOCIATION[self.association](state, quota)
 
     def act(self, core, obs: np.ndarray, mask: np.ndarray) -> tuple[np.ndarray, np.ndarray | None]:
         shape = (core.n_envs, core.n_uavs)
         actions = np.empty((*shape, 2), dtype=np.int64)
-        actions[..., 1] = self.tele(core.state, mask, core.config.association.quota)
+        actions[..., 1] = self.comm(core.state, mask, core.config.association.quota)
         if self.transport == "random":
             actions[..., 0] = self.rng.integers(0, 5, size=shape)
         else:
@@ -135,7 +135,7 @@ class A3Policy(RulePolicy):
     _count: np.ndarray | None = field(default=None, init=False, repr=False)
     _target: np.ndarray | None = field(default=None, init=False, repr=False)
 
-    def tele(self, state: CoreState, mask: np.ndarray, quota: int) -> np.ndarray:
+    def comm(self, state: CoreState, mask: np.ndarray, quota: int) -> np.ndarray:
         shape = state.serving.shape
         if self._count is None or self._count.shape != shape:
             self._count = np.zeros(shape, dtype=np.int64)

@@ -27,7 +27,7 @@ def measure_batched(
     for _ in range(slots):
         res = core.step(policy.act(core, None, mask)[0])
         mask = res.mask
-        flying += int(res.valid.sum())
+        flying += int(res.acted.sum())
     wall = time.perf_counter() - start
     return {
         "batched_agent_steps_per_s": slots * n_envs * core.n_uavs / wall,
@@ -52,9 +52,9 @@ def measure_single(slots: int = 4000, config: SkylaneConfig | None = None) -> di
         if not env.agents:
             _, infos = env.reset()
         actions = {}
-        for agent, (u_meta, u_tele) in zip(env.agents, rng.random((len(env.agents), 2)).tolist()):
-            tele = [i for i, ok in enumerate(infos[agent]["action_mask"][1].tolist()) if ok]
-            actions[agent] = (int(u_meta * 5), tele[int(u_tele * len(tele))] if tele else 0)
+        for agent, (u_meta, u_comm) in zip(env.agents, rng.random((len(env.agents), 2)).tolist()):
+            comm = [i for i, ok in enumerate(infos[agent]["action_mask"][1].tolist()) if ok]
+            actions[agent] = (int(u_meta * 5), comm[int(u_comm * len(comm))] if comm else 0)
         steps += len(actions)
         _obs, _rewards, _terms, _truncs, infos = env.step(actions)
     wall = time.perf_counter() - start

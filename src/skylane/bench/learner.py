@@ -20,20 +20,20 @@ def synthetic_batches(
 ) -> list[Batch]:
     """``n`` random minibatches shaped like skylane's replay: about 4 of n_rf candidates valid, 2% terminated."""
     rng = np.random.default_rng(seed)
-    n_tran, n_tele = action_dims
+    n_tran, n_comm = action_dims
 
     def one() -> Batch:
         def mask() -> np.ndarray:
-            m = np.ones((batch_size, n_tran + n_tele), bool)
-            m[:, n_tran:] = np.arange(n_tele) < rng.integers(1, n_tele + 1, size=(batch_size, 1))
+            m = np.ones((batch_size, n_tran + n_comm), bool)
+            m[:, n_tran:] = np.arange(n_comm) < rng.integers(1, n_comm + 1, size=(batch_size, 1))
             return m
 
         m = mask()
-        tele = np.minimum(rng.integers(0, n_tele, batch_size), m[:, n_tran:].sum(1) - 1)
+        comm = np.minimum(rng.integers(0, n_comm, batch_size), m[:, n_tran:].sum(1) - 1)
         arrays = (
             rng.uniform(-1, 1, (batch_size, obs_dim)).astype(np.float32),
             m,
-            np.stack([rng.integers(0, n_tran, batch_size), tele], 1),
+            np.stack([rng.integers(0, n_tran, batch_size), comm], 1),
             rng.random(batch_size).astype(np.float32),
             rng.random(batch_size).astype(np.float32),
             rng.uniform(-1, 1, (batch_size, obs_dim)).astype(np.float32),

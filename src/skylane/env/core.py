@@ -62,12 +62,12 @@ class StepResult(NamedTuple):
     next_obs: np.ndarray  # [E, U, D]: the true successor of this step, before any reset
     next_mask: np.ndarray
     r_tran: np.ndarray  # [E, U] float32 in [0, 1]
-    r_tele: (
+    r_comm: (
         np.ndarray
     )  # [E, U] float32 in [0, 1]: the learner's (reward.handover_cost); the metrics count Eq. 14
     terminated: np.ndarray  # [E, U] bool: collided this slot
     truncated: np.ndarray  # [E, U] bool: time limit reached this slot
-    valid: np.ndarray  # [E, U] bool: the UAV was flying during this step (a real transition)
+    acted: np.ndarray  # [E, U] bool: the UAV acted in this step, flying at its start (a real transition)
     episode_done: np.ndarray  # [E] bool
     episodes: list[dict[str, Any]]  # docs/MODEL.md section 8 metrics of the episodes that ended here
     serving: np.ndarray  # [E, U] int64: serving BS after this slot's association (-1: none)
@@ -79,7 +79,9 @@ class _Tally:
     """Per-UAV sums over the running episode of each env copy, the source of docs/MODEL.md section 8's metrics."""
 
     ret_tran: np.ndarray
-    ret_tele: np.ndarray
+    ret_comm: np.ndarray = field(
+        metadata={"checkpoint_key": "ret_tele"}
+    )  # key: the checkpoint's (skylane 0.1's)
     slots: np.ndarray
     speed: np.ndarray
     rate: np.ndarray
@@ -97,21 +99,21 @@ class _Tally:
 
 
 @nb.njit(cache=True)
-def _accumulate(valid, r_tran, r_tele, speed, rate, sir, connected, collided,
-                ret_tran, ret_tele, slots, speed_sum, rate_sum, sir_sum, links, collisions):  # fmt: skip
+def _accumulate(acted, r_tran, r_comm, speed, rate, sir, connected, collided,
+                ret_tran, ret_comm, slots, speed_sum, rate_sum, sir_sum, links, collisions):  # fmt: skip
     """Add one slot [E, U] to the episode sums of ``_Tally``: one call instead of a dozen NumPy operations on
     arrays of a few elements (what a one-env view steps). Adds 0.0 where NumPy's ``np.where(..., 0.0)`` did, so
     the sums are the same to the bit."""
-    for e in range(valid.shape[0]):
-        for k in range(valid.shape[1]):
-            live_link = valid[e, k] and connected[e, k]
+    for e in range(acted.shape[0]):
+        for k in range(acted.shape[1]):
+            served = acted[e, k] and connected[e, k]
             ret_tran[e, k] += r_tran[e, k]
-            ret_tele[e, k] += r_tele[e, k]
-            slots[e, k] += 1.0 if valid[e, k] else 0.0
-            speed_sum[e, k] += speed[e, k] if valid[e, k] else 0.0
-            rate_sum[e, k] += rate[e, k] if valid[e, k] else 0.0
-            sir_sum[e, k] += sir[e, k] if live_link else 0.0
-            links[e, k] += 1.0 if live_link else 0.0
+            ret_comm[e, k] += r_comm[e, k]
+            slots[e, k] += 1.0 if acted[e, k] else 0.0
+            speed_sum[e, k] += speed[e, k] if acted[e, k] else 0.0
+            rate_sum[e, k] += rate[e, k] if acted[e, k] else 0.0
+            sir_sum[e, k] += sir[e, k] if served else 0.0
+            links[e, k] += 1.0 if served else 0.0
             collisions[e, k] += 1.0 if collided[e, k] else 0.0
 
 
@@ -151,33 +153,33 @@ def _action_mask(cand, mask):
 
 
 @nb.njit(cache=True)
-def _split_actions(actions, valid, choice, meta):
+def _split_actions(actions, acted, choice, meta):
     """The candidate index ``choice`` [E, U] and meta-action ``meta`` [E, V] (UAVs first) of each UAV flying, -1
     for every other (and every background vehicle)."""
     meta[:] = -1
     for e in range(actions.shape[0]):
         for k in range(actions.shape[1]):
-            choice[e, k] = actions[e, k, 1] if valid[e, k] else -1
-            meta[e, k] = actions[e, k, 0] if valid[e, k] else -1
+            choice[e, k] = actions[e, k, 1] if acted[e, k] else -1
+            meta[e, k] = actions[e, k, 0] if acted[e, k] else -1
 
 
 @nb.njit(cache=True)
 def _slot_ends(
-    valid, crashed_now, slot, duration, active, crashed, serving, collided, flying, truncated, alive, done
+    acted, crashed_now, slot, duration, active, crashed, serving, collided, airborne, truncated, flying, done
 ):  # fmt: skip
-    """How the slot ended for each UAV [E, U] flying during it: collided (terminated), still flying, truncated
-    (flying at the time limit), alive after the slot (flying, not truncated), and for each env copy whether its
-    episode is done (``done`` [E]: no UAV alive). A collided vehicle leaves the airspace (``active`` [E, V]) and a
-    collided UAV frees its BS (``serving``)."""
-    for e in range(valid.shape[0]):
+    """How the slot ended for each UAV [E, U] that acted in it: collided (terminated), airborne (still in the air),
+    truncated (airborne at the time limit), flying (airborne and not truncated: it acts in the next slot), and for
+    each env copy whether its episode is done (``done`` [E]: no UAV flying). A collided vehicle leaves the airspace
+    (``active`` [E, V]) and a collided UAV frees its BS (``serving``)."""
+    for e in range(acted.shape[0]):
         done[e] = True
-        for k in range(valid.shape[1]):
-            collided[e, k] = crashed_now[e, k] and valid[e, k]
-            flying[e, k] = valid[e, k] and not collided[e, k]
-            truncated[e, k] = flying[e, k] and slot[e] >= duration
-            alive[e, k] = flying[e, k] and not truncated[e, k]
-            done[e] = done[e] and not alive[e, k]
-            if not flying[e, k]:
+        for k in range(acted.shape[1]):
+            collided[e, k] = crashed_now[e, k] and acted[e, k]
+            airborne[e, k] = acted[e, k] and not collided[e, k]
+            truncated[e, k] = airborne[e, k] and slot[e] >= duration
+            flying[e, k] = airborne[e, k] and not truncated[e, k]
+            done[e] = done[e] and not flying[e, k]
+            if not airborne[e, k]:
                 serving[e, k] = NO_BS
         for j in range(active.shape[1]):
             active[e, j] = active[e, j] and not crashed[e, j]
@@ -192,7 +194,8 @@ class CoreState:
     traffic: TrafficState  # every vehicle of every copy, the U UAVs first
     bs_xy: np.ndarray  # [E, B, 2] float64: the BS layout of each copy's episode
     serving: np.ndarray  # [E, U] int64: serving BS (-1: none)
-    alive: np.ndarray  # [E, U] bool: flying (neither terminated nor truncated)
+    # [E, U] bool: in the air and in its episode, so it acts in the next slot (key: the checkpoint's, skylane 0.1's)
+    flying: np.ndarray = field(metadata={"checkpoint_key": "alive"})
     slot: np.ndarray  # [E] int64: slots elapsed in the running episode
     book: HandoverBook  # handover, ping-pong and link-failure counters of the running episode
     tally: _Tally  # the sums behind the episode metrics
@@ -201,7 +204,7 @@ class CoreState:
     d3d_m: np.ndarray  # [E, U, B] float64
     sir_db: np.ndarray  # [E, U, B] float64
     rate_bps: np.ndarray  # [E, U, B] float64
-    cand: np.ndarray  # [E, U, K] int64: BS indices in the tele action's order, -1 padded
+    cand: np.ndarray  # [E, U, K] int64: BS indices in the comm action's order, -1 padded
     wr: np.ndarray  # [E, U, K] float64: their weighted rates (Eq. 11)
     load: np.ndarray  # [E, B] int64: UAVs each BS serves
     obs: np.ndarray = field(metadata={"checkpoint_key": "_obs"})  # [E, U, D] float32 (key: the checkpoint's)
@@ -216,7 +219,7 @@ class CoreState:
             traffic=TrafficState.empty(E, n_vehicles),
             bs_xy=np.zeros((E, B, 2)),
             serving=np.full((E, U), NO_BS, dtype=np.int64),
-            alive=np.zeros((E, U), dtype=bool),
+            flying=np.zeros((E, U), dtype=bool),
             slot=np.zeros(E, dtype=np.int64),
             book=HandoverBook.empty(E, U),
             tally=_Tally.empty(E, U),
@@ -262,14 +265,14 @@ def _traffic_params(config: SkylaneConfig) -> TrafficParams:
     )
 
 
-def check_actions(actions: np.ndarray, live: np.ndarray, action_dims: tuple[int, int]) -> np.ndarray:
-    """Validate int actions [E, U, 2] of the ``live`` [E, U] UAVs against MultiDiscrete(action_dims) -> int64.
+def check_actions(actions: np.ndarray, flying: np.ndarray, action_dims: tuple[int, int]) -> np.ndarray:
+    """Validate int actions [E, U, 2] of the ``flying`` [E, U] UAVs against MultiDiscrete(action_dims) -> int64.
 
-    The error names the env copy, the UAV and the branch. Actions of UAVs that are not live are ignored by the core,
+    The error names the env copy, the UAV and the branch. Actions of UAVs that are not flying are ignored by the core,
     so they are not checked.
     """
     actions = np.asarray(actions)
-    shape = (*live.shape, 2)
+    shape = (*flying.shape, 2)
     if actions.shape != shape:
         raise ValueError(
             f"actions have shape {actions.shape}: expected {shape} (env, UAV, [meta, candidate])"
@@ -281,7 +284,7 @@ def check_actions(actions: np.ndarray, live: np.ndarray, action_dims: tuple[int,
         )
     # an unsigned value past int64 wraps negative: still out of range
     checked = actions.astype(np.int64, copy=False)
-    bad = _first_bad_action(checked, live, *action_dims)
+    bad = _first_bad_action(checked, flying, *action_dims)
     if bad >= 0:
         e, k, d = np.unravel_index(bad, shape)
         raise ValueError(
@@ -292,12 +295,12 @@ def check_actions(actions: np.ndarray, live: np.ndarray, action_dims: tuple[int,
 
 
 @nb.njit(cache=True)
-def _first_bad_action(actions, live, n_meta, n_rf):
-    """The flat index into [E, U, 2] of the first out-of-range action of a live UAV, or -1: one compiled pass
+def _first_bad_action(actions, flying, n_meta, n_rf):
+    """The flat index into [E, U, 2] of the first out-of-range action of a flying UAV, or -1: one compiled pass
     instead of the five NumPy operations that cost as much as a one-env step's physics."""
     for e in range(actions.shape[0]):
         for k in range(actions.shape[1]):
-            if live[e, k]:
+            if flying[e, k]:
                 for d, n in ((0, n_meta), (1, n_rf)):
                     if not 0 <= actions[e, k, d] < n:
                         return (e * actions.shape[1] + k) * 2 + d
@@ -317,7 +320,7 @@ class AerialHighwayCore:
     traffic = _StateField()
     bs_xy = _StateField()
     serving = _StateField()
-    alive = _StateField()
+    flying = _StateField()
     slot = _StateField()
     book = _StateField()
     tally = _StateField()
@@ -386,7 +389,7 @@ class AerialHighwayCore:
     def _start_episodes(self, envs: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         self._reset_envs(envs)
         state = self.state
-        _observe(state, self.config, self.traffic_params, self.radio_params, envs, state.alive[envs])
+        _observe(state, self.config, self.traffic_params, self.radio_params, envs, state.flying[envs])
         return state.obs.copy(), self.action_mask()
 
     def _reset_envs(self, envs: np.ndarray) -> None:
@@ -409,7 +412,7 @@ class AerialHighwayCore:
         )
         state.traffic.write_envs(envs, arrays, self.traffic_params)
         state.serving[envs] = NO_BS
-        state.alive[envs] = True
+        state.flying[envs] = True
         state.slot[envs] = 0
         state.book.reset(envs)
         state.tally.reset(envs)
@@ -425,15 +428,15 @@ class AerialHighwayCore:
         state = self.state
         if not state.rngs:
             raise RuntimeError("call reset() before step()")
-        actions = check_actions(actions, state.alive, self.action_dims)
+        actions = check_actions(actions, state.flying, self.action_dims)
         E, U = self.n_envs, self.n_uavs
         cfg = self.config
-        valid = state.alive.copy()
+        acted = state.flying.copy()
 
         # 1. association: quota resolution in a random order (only draws it when a BS could overflow); the
         # meta-actions are split off here too, for step 3
         choice, meta = np.empty((E, U), dtype=np.int64), np.empty((E, self.n_vehicles), dtype=np.int64)
-        _split_actions(actions, valid, choice, meta)
+        _split_actions(actions, acted, choice, meta)
         order = self._service_order()
         old = state.serving
         state.serving = resolve_association(
@@ -448,37 +451,37 @@ class AerialHighwayCore:
         connected, (sir0, rate0) = np.empty((E, U), dtype=bool), np.empty((2, E, U))
         _serving_link(state.serving, state.sir_db, state.rate_bps, connected, sir0, rate0)
         norm_rate = normalised_rate(sir0, cfg.reward.sir_ref_db)
-        # 0 where not valid too: a UAV that did not act is not connected (resolve_association)
-        r_comm = comm_reward(norm_rate, xi, connected, cfg.reward.w3)
-        r_tele = r_comm
-        if cfg.reward.handover_cost != "cumulative":  # the learner's own form (Eq. 14 is r_comm already)
+        # 0 where it did not act too: a UAV that did not act is not connected (resolve_association)
+        r_eq14 = comm_reward(norm_rate, xi, connected, cfg.reward.w3)
+        r_comm = r_eq14
+        if cfg.reward.handover_cost != "cumulative":  # the learner's own form (Eq. 14 is r_eq14 already)
             slot = CommSlot(norm_rate, connected, handover, xi)
-            r_tele = np.where(valid, learner_comm_reward(slot, cfg.reward), 0.0)
+            r_comm = np.where(acted, learner_comm_reward(slot, cfg.reward), 0.0)
 
         # 3. transport: meta-actions at the first substep, then the slot's physics
-        state.traffic.autopilot[:, :U] = self._autopilot(autopilot, valid)
+        state.traffic.autopilot[:, :U] = self._autopilot(autopilot, acted)
         apply_meta_actions(state.traffic, self.traffic_params, meta)
         crashed_now = step_slot(state.traffic, self.traffic_params)
 
         # 4. transport reward (Eq. 13), terminations, truncations
-        collided, flying, truncated, alive = np.empty((4, E, U), dtype=bool)
+        collided, airborne, truncated, flying = np.empty((4, E, U), dtype=bool)
         done = np.empty(E, dtype=bool)
         traffic = state.traffic
-        _slot_ends(valid, crashed_now, state.slot, cfg.episode.duration, traffic.active, traffic.crashed,
-                   state.serving, collided, flying, truncated, alive, done)  # fmt: skip
+        _slot_ends(acted, crashed_now, state.slot, cfg.episode.duration, traffic.active, traffic.crashed,
+                   state.serving, collided, airborne, truncated, flying, done)  # fmt: skip
         speed = traffic.speed[:, :U]
         r_tran = transport_reward(
             speed, collided, cfg.uavs.v_min, cfg.uavs.v_max, cfg.reward.w1, cfg.reward.w2
         )
-        r_tran = np.where(valid, r_tran, 0.0)
+        r_tran = np.where(acted, r_tran, 0.0)
         terminated = collided
 
-        self._tally(valid, r_tran, r_comm, speed, rate0, sir0, connected, collided)
+        self._tally(acted, r_tran, r_eq14, speed, rate0, sir0, connected, collided)
 
         # 5. link budget, candidates and observation at the new positions, of the UAVs still in the air
-        _observe(state, cfg, self.traffic_params, self.radio_params, self._every_env, flying, xi)
+        _observe(state, cfg, self.traffic_params, self.radio_params, self._every_env, airborne, xi)
         next_obs, next_mask = state.obs.copy(), self.action_mask()
-        state.alive = alive
+        state.flying = flying
 
         serving = state.serving.copy()  # before any reset below
         ended = done.nonzero()[0]
@@ -487,18 +490,18 @@ class AerialHighwayCore:
         if len(ended) and self.autoreset:
             obs, mask = self._start_episodes(ended)
         return StepResult(
-            obs, mask, next_obs, next_mask, r_tran, r_tele, terminated, truncated, valid, done, episodes,
+            obs, mask, next_obs, next_mask, r_tran, r_comm, terminated, truncated, acted, done, episodes,
             serving, handover,
         )  # fmt: skip
 
-    def _autopilot(self, autopilot: np.ndarray | None, valid: np.ndarray) -> np.ndarray | bool:
+    def _autopilot(self, autopilot: np.ndarray | None, acted: np.ndarray) -> np.ndarray | bool:
         """Which UAVs the autopilot flies this slot; float set-points become their target speeds."""
         if autopilot is None:
             return False
         autopilot = np.asarray(autopilot)
         if autopilot.dtype.kind != "f":
-            return autopilot.astype(bool) & valid
-        on = ~np.isnan(autopilot) & valid
+            return autopilot.astype(bool) & acted
+        on = ~np.isnan(autopilot) & acted
         target = self.state.traffic.target_speed[:, : self.n_uavs]  # a view: the assignment writes the state
         target[on] = autopilot[on]
         return on
@@ -514,16 +517,16 @@ class AerialHighwayCore:
         return self.state.obs.copy()
 
     def action_mask(self) -> np.ndarray:
-        """[E, U, 5 + n_rf] bool: every meta-action is valid; tele indices past the candidate list are masked."""
+        """[E, U, 5 + n_rf] bool: every meta-action is valid; comm indices past the candidate list are masked."""
         mask = np.empty((self.n_envs, self.n_uavs, N_TRANSPORT_ACTIONS + self.n_rf), dtype=bool)
         _action_mask(self.state.cand, mask)
         return mask
 
     # ------------------------------------------------------------------------------------------------- metrics
-    def _tally(self, valid, r_tran, r_tele, speed, rate, sir, connected, collided) -> None:
+    def _tally(self, acted, r_tran, r_comm, speed, rate, sir, connected, collided) -> None:
         t = self.state.tally
-        _accumulate(valid, r_tran, r_tele, speed, rate, sir, connected, collided,
-                    t.ret_tran, t.ret_tele, t.slots, t.speed, t.rate, t.sir, t.connected, t.collided)  # fmt: skip
+        _accumulate(acted, r_tran, r_comm, speed, rate, sir, connected, collided,
+                    t.ret_tran, t.ret_comm, t.slots, t.speed, t.rate, t.sir, t.connected, t.collided)  # fmt: skip
 
     def _episode_metrics(self, e: int) -> dict[str, Any]:
         """docs/MODEL.md section 8 for env copy e's finished episode; returns are per-UAV means of the episode sums."""
@@ -534,7 +537,7 @@ class AerialHighwayCore:
         return {
             "env": int(e),
             "transport_return": float(t.ret_tran[e].mean()),
-            "comm_return": float(t.ret_tele[e].mean()),
+            "comm_return": float(t.ret_comm[e].mean()),
             "handovers": int(b.handovers[e].sum()),
             "ho_rate": float(b.handovers[e].sum() / max(slots, 1)),
             "ping_pongs": int(b.ping_pongs[e].sum()),
@@ -647,7 +650,8 @@ def _radio_draws(
 
 # ----------------------------------------------------------------------------------------------------- checkpoint
 def _checkpoint_key(f: Field) -> str:
-    """The name of an array field of CoreState in a checkpoint's ``"arrays"``."""
+    """The name of a field of CoreState (or of its tally) in a checkpoint: its own, unless it was renamed since
+    checkpoints were first written (then the old name, so that every checkpoint resumes)."""
     return f.metadata.get("checkpoint_key", f.name)
 
 
@@ -657,7 +661,7 @@ def _dump(value: Any) -> Any:
         return {"f": value.f.copy(), "i": value.i.copy(), "b": value.b.copy()}
     if isinstance(value, list):  # the generators
         return [rng.bit_generator.state for rng in value]
-    return {f.name: getattr(value, f.name).copy() for f in fields(value)}  # a dataclass of arrays
+    return {_checkpoint_key(f): getattr(value, f.name).copy() for f in fields(value)}  # a dataclass of arrays
 
 
 def _load(current: Any, stored: Any) -> Any:
@@ -676,7 +680,10 @@ def _load(current: Any, stored: Any) -> Any:
             rngs.append(rng)
         return rngs
     return type(current)(
-        **{f.name: np.array(stored[f.name], dtype=getattr(current, f.name).dtype) for f in fields(current)}
+        **{
+            f.name: np.array(stored[_checkpoint_key(f)], dtype=getattr(current, f.name).dtype)
+            for f in fields(current)
+        }
     )
 
 

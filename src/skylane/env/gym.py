@@ -6,12 +6,12 @@ Both see the whole swarm as one agent, the form Stable-Baselines3 and most singl
   is ``obs[k * obs_dim:(k + 1) * obs_dim]``); a UAV that is done (collided) observes zeros;
 - action: MultiDiscrete([5, n_rf] * U), UAV k's (meta-action, candidate index) at positions 2k, 2k + 1; an
   action of shape [U, 2] is accepted too; the actions of UAVs that are done are ignored;
-- reward: the mean over the UAVs flying during the step of r_tran + r_tele (Eqs. 13-14), so it stays in [0, 2]
+- reward: the mean over the UAVs flying during the step of r_tran + r_comm (Eqs. 13-14), so it stays in [0, 2]
   whatever the number of UAVs and however many have collided;
 - terminated when every UAV has collided; truncated at the time limit (``episode.duration`` slots) when at
   least one UAV is still flying; truncation is not termination;
-- info: per-UAV arrays ``r_tran``, ``r_tele``, ``serving_bs``, ``handover``, ``terminated``, ``truncated``,
-  ``alive`` (flying during the step), ``action_mask`` (int8 [U, 5 + n_rf] of the returned observation) and, at
+- info: per-UAV arrays ``r_tran``, ``r_comm``, ``serving_bs``, ``handover``, ``terminated``, ``truncated``,
+  ``acted`` (the UAVs that acted in the step), ``action_mask`` (int8 [U, 5 + n_rf] of the returned observation) and, at
   the episode's end, ``metrics`` (docs/MODEL.md section 8 metrics; ``episode`` is left to Gymnasium's
   RecordEpisodeStatistics and SB3's Monitor, which write it).
 
@@ -59,9 +59,9 @@ def _as_batch(actions: Any, core: AerialHighwayCore) -> np.ndarray:
 
 
 def _mean_reward(res: StepResult) -> np.ndarray:
-    """[E] float: the mean of r_tran + r_tele over the UAVs flying during the step (0 if none was)."""
-    total = ((res.r_tran + res.r_tele) * res.valid).sum(axis=1)
-    return total / np.maximum(res.valid.sum(axis=1), 1)
+    """[E] float: the mean of r_tran + r_comm over the UAVs flying during the step (0 if none was)."""
+    total = ((res.r_tran + res.r_comm) * res.acted).sum(axis=1)
+    return total / np.maximum(res.acted.sum(axis=1), 1)
 
 
 def _episode_ends(res: StepResult) -> tuple[np.ndarray, np.ndarray]:
@@ -74,12 +74,12 @@ def _uav_info(res: StepResult) -> dict[str, np.ndarray]:
     """Per-UAV arrays of a step, leading dimension E."""
     return {
         "r_tran": res.r_tran,
-        "r_tele": res.r_tele,
+        "r_comm": res.r_comm,
         "serving_bs": res.serving,
         "handover": res.handover,
         "terminated": res.terminated,
         "truncated": res.truncated,
-        "alive": res.valid,
+        "acted": res.acted,
     }
 
 

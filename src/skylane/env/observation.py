@@ -6,11 +6,11 @@ Layout of one UAV's float32 vector (``obs_dim = 5 V + 5 n_rf + 3``):
   from the highway's centre line and its own velocity; rows 1.. are the nearest other UAVs by longitudinal distance,
   relative to the ego (highway-env's Kinematics observation with ``absolute=False``, minus its saturating absolute
   ego x, highway-env issue #66); absent rows are zeros;
-- communication, n_rf rows of [valid, SIR, Q_i / Q_max, n_i / Q_i, is_serving], in the WR order of the tele action;
+- communication, n_rf rows of [valid, SIR, Q_i / Q_max, n_i / Q_i, is_serving], in the WR order of the comm action;
   SIR maps ``sir_range_db`` to [-1, 1]; one quota for every BS, so Q_i / Q_max is 1 for a valid slot;
 - [feasible BSs / n_rf, xi_k, connected].
 
-A UAV that is not present (collided, or its episode over) observes zeros.
+A UAV that is not flying (collided, or its episode over) observes zeros.
 """
 
 from __future__ import annotations
@@ -45,7 +45,7 @@ def _clip1(v):
 
 @nb.njit(cache=True)
 def build_observations(
-    x, y, vx, vy, active, present, n_uavs, centre_y, y_scale, x_range, v_range,
+    x, y, vx, vy, active, flying, n_uavs, centre_y, y_scale, x_range, v_range,
     cand, sir_db, load, quota, serving, xi, sir_lo, sir_hi, vehicles_count, out,
 ):  # fmt: skip
     """Fill ``out`` [E, U, obs_dim] (see the module docstring). x..active cover all vehicles [E, n_vehicles]."""
@@ -57,7 +57,7 @@ def build_observations(
         for k in range(n_uavs):
             o = out[e, k]
             o[:] = 0.0
-            if not present[e, k]:
+            if not flying[e, k]:
                 continue
             o[0] = 1.0
             o[2] = _clip1((y[e, k] - centre_y) / y_scale)

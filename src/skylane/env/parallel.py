@@ -138,10 +138,10 @@ class AerialHighwayParallelEnv(RenderedView, ParallelEnv):
     - ``observation_space(agent)``: Box(obs_low, obs_high) float32 (skylane.env.observation's layout);
     - ``action_space(agent)``: MultiDiscrete([5, n_rf]) = (highway-env meta-action, index into the candidate
       list);
-    - rewards: r_tran + r_tele (Eqs. 13-14, the learning target's sum); infos per agent: ``r_tran``,
-      ``r_tele``, ``serving_bs`` (-1: disconnected), ``handover`` (eta_k), ``action_mask`` (a tuple of int8
+    - rewards: r_tran + r_comm (Eqs. 13-14, the learning target's sum); infos per agent: ``r_tran``,
+      ``r_comm``, ``serving_bs`` (-1: disconnected), ``handover`` (eta_k), ``action_mask`` (a tuple of int8
       masks, [5] for the meta-action and [n_rf] for the candidate index, the form Gymnasium's
-      ``MultiDiscrete.sample(mask=...)`` takes; tele indices past the candidate list are 0) and, on the episode's last step,
+      ``MultiDiscrete.sample(mask=...)`` takes; comm indices past the candidate list are 0) and, on the episode's last step,
       ``metrics`` (docs/MODEL.md section 8 metrics; not ``episode``, which Gymnasium's RecordEpisodeStatistics and SB3's
       Monitor write).
     - ``state()`` / ``state_space``: every UAV's observation stacked (for a centralised critic);
@@ -172,7 +172,7 @@ class AerialHighwayParallelEnv(RenderedView, ParallelEnv):
         self.dict_obs = dict_obs
         self.possible_agents = [f"uav_{k}" for k in range(self.core.n_uavs)]
         self.agents: list[str] = []
-        self._live_set: set[str] = set()
+        self._flying_set: set[str] = set()
         self._index = {agent: k for k, agent in enumerate(self.possible_agents)}
         # the same space object on every call (the API test requires it; action-space seeding relies on it)
         box = gymnasium.spaces.Box(self.core.obs_low, self.core.obs_high, dtype=np.float32)
@@ -227,43 +227,45 @@ class AerialHighwayParallelEnv(RenderedView, ParallelEnv):
         return self.core.observations()[0].reshape(-1)
 
     def step(self, actions: Mapping[str, Any]) -> tuple[dict, dict, dict, dict, dict]:
-        """One slot; ``actions`` maps every live agent to its (meta-action, candidate index)."""
-        live = self.agents
-        if not live:
-            raise RuntimeError("no live agents: call reset() to start an episode")
-        if actions.keys() != self._live_set:
+        """One slot; ``actions`` maps every flying agent to its (meta-action, candidate index)."""
+        flying = self.agents
+        if not flying:
+            raise RuntimeError("no flying agents: call reset() to start an episode")
+        if actions.keys() != self._flying_set:
             self._explain_agents(actions)
         try:
-            a = np.array([actions[agent] for agent in live])
+            a = np.array([actions[agent] for agent in flying])
         except ValueError:  # ragged: some agent's action has another shape
             a = None
         # signed or unsigned integers (bool is kind "b"); np.issubdtype costs more than the rest of the test
-        if a is None or a.shape != (len(live), 2) or a.dtype.kind not in "iu":
+        if a is None or a.shape != (len(flying), 2) or a.dtype.kind not in "iu":
             self._explain_action(actions)
-        if len(live) == self.core.n_uavs:  # everyone flies (most slots): the actions are the batch, in order
-            ks: Sequence[int] = range(len(live))
+        if (
+            len(flying) == self.core.n_uavs
+        ):  # everyone flies (most slots): the actions are the batch, in order
+            ks: Sequence[int] = range(len(flying))
             batch = a[None]
         else:  # the core ignores the actions of UAVs that are done
-            ks = [self._index[agent] for agent in live]
+            ks = [self._index[agent] for agent in flying]
             batch = np.zeros((1, self.core.n_uavs, 2), dtype=np.int64)
             batch[0, ks] = a
         res = self.core.step(batch)
 
         # Python scalars once per array, not per agent: this loop is most of the view's cost per slot
-        r_tran, r_tele = res.r_tran[0].tolist(), res.r_tele[0].tolist()
+        r_tran, r_comm = res.r_tran[0].tolist(), res.r_comm[0].tolist()
         term, trunc = res.terminated[0].tolist(), res.truncated[0].tolist()
         serving, handover = res.serving[0].tolist(), res.handover[0].tolist()
         masks = res.next_mask[0].astype(np.int8)
         branches = _branch_masks(masks)
         # the true successor, never an autoreset's first
-        obs = dict(zip(live, self._obs(res.next_obs[0], masks, ks), strict=True))
+        obs = dict(zip(flying, self._obs(res.next_obs[0], masks, ks), strict=True))
         rewards, terms, truncs, infos = {}, {}, {}, {}
-        for agent, k in zip(live, ks, strict=True):
-            rewards[agent] = r_tran[k] + r_tele[k]
+        for agent, k in zip(flying, ks, strict=True):
+            rewards[agent] = r_tran[k] + r_comm[k]
             terms[agent], truncs[agent] = term[k], trunc[k]
             infos[agent] = {
                 "r_tran": r_tran[k],
-                "r_tele": r_tele[k],
+                "r_comm": r_comm[k],
                 "serving_bs": serving[k],
                 "handover": handover[k],
                 "action_mask": branches[k],
@@ -272,25 +274,25 @@ class AerialHighwayParallelEnv(RenderedView, ParallelEnv):
                 infos[agent]["metrics"] = dict(res.episodes[0])
         self._handover = res.handover[0]  # this step's own array: nothing else holds it
         if any(term) or any(trunc):  # (of all UAVs: those done before are neither)
-            self._set_agents([agent for agent in live if not (terms[agent] or truncs[agent])])
+            self._set_agents([agent for agent in flying if not (terms[agent] or truncs[agent])])
         return obs, rewards, terms, truncs, infos
 
     def _set_agents(self, agents: list[str]) -> None:
         self.agents = agents
-        self._live_set = set(agents)
+        self._flying_set = set(agents)
 
     def _explain_agents(self, actions: Mapping[str, Any]) -> None:
-        """Raise the error for an action dict whose keys are not exactly the live agents."""
+        """Raise the error for an action dict whose keys are not exactly the flying agents."""
         for agent in actions:
             self._check_known(agent)
-        dead = sorted(set(actions) - self._live_set)
+        dead = sorted(set(actions) - self._flying_set)
         if dead:
-            raise ValueError(f"actions for agents that are done: {dead}; live agents: {self.agents}")
+            raise ValueError(f"actions for agents that are done: {dead}; flying agents: {self.agents}")
         missing = [agent for agent in self.agents if agent not in actions]
-        raise ValueError(f"no action for the live agents {missing}: give one for every agent in env.agents")
+        raise ValueError(f"no action for the flying agents {missing}: give one for every agent in env.agents")
 
     def _explain_action(self, actions: Mapping[str, Any]) -> None:
-        """Raise the error for the first live agent whose action is not two integers."""
+        """Raise the error for the first flying agent whose action is not two integers."""
         for agent in self.agents:
             a = np.asarray(actions[agent])
             if a.shape != (2,):

@@ -68,14 +68,14 @@ def _comm_reward(norm_rate, ho_probability, connected, w3):
 def comm_reward(
     norm_rate: np.ndarray, ho_probability: np.ndarray, connected: np.ndarray, w3: float
 ) -> np.ndarray:
-    """Eq. 14: r_tele = w3 R~_{i0 k} (1 - min(1, xi_k)); 0 when disconnected (an outage)."""
+    """Eq. 14: r_comm = w3 R~_{i0 k} (1 - min(1, xi_k)); 0 when disconnected (an outage)."""
     return _comm_reward(norm_rate, ho_probability, connected, w3)
 
 
 def comm_reward_per_event(
     norm_rate: np.ndarray, handover: np.ndarray, connected: np.ndarray, w3: float, penalty: float
 ) -> np.ndarray:
-    """reward.handover_cost = "per_event" (not the paper's): r_tele = w3 R~_{i0 k} (1 - c eta_k(t)), 0 when
+    """reward.handover_cost = "per_event" (not the paper's): r_comm = w3 R~_{i0 k} (1 - c eta_k(t)), 0 when
     disconnected; a handover costs c R~ once, in its own slot, instead of Eq. 14's 1 / t in every later slot.
 
     The discounted cost of one handover made at slot t0, R~ about constant, 40-slot episodes: Eq. 14 takes R~ / t
@@ -98,7 +98,7 @@ class CommSlot:
     ho_probability: np.ndarray  # xi_k = H_k / t
 
 
-# reward.handover_cost -> r_tele of a slot; the names are skylane.registry.HANDOVER_COSTS
+# reward.handover_cost -> r_comm of a slot; the names are skylane.registry.HANDOVER_COSTS
 HANDOVER_COSTS: dict[str, Callable[[CommSlot, Any], np.ndarray]] = {
     "cumulative": lambda s, cfg: comm_reward(s.norm_rate, s.ho_probability, s.connected, cfg.w3),
     "per_event": lambda s, cfg: comm_reward_per_event(

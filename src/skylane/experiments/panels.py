@@ -53,7 +53,7 @@ class Experiment:
 TRANSPORT, COMM, HO, OPTIMALITY = "transport_return", "comm_return", "ho_rate", "comm_optimality"
 YLABEL = {
     TRANSPORT: "transport return per UAV (sum of r_tran)",
-    COMM: "communication return per UAV (sum of r_tele)",
+    COMM: "communication return per UAV (sum of r_comm)",
     HO: "HO rate (handovers per UAV per slot)",
     OPTIMALITY: "comm return / oracle's (same trajectories)",
 }
