@@ -85,7 +85,8 @@ def main() -> None:
     args = parser.parse_args()
     agent = load_policy(args.checkpoint)
     rows = {"agent": diagnose(agent, agent.config, args.episodes, args.seed, learner=agent.learner)}
-    for name in ("sdb", "max-sir", "a3", "greedy-wr"):
+    # the rules at their own speed, and A3 and sticky at the learned agents' speed (v_max)
+    for name in ("sdb", "max-sir", "a3", "greedy-wr", "a3@vmax", "sticky@vmax"):
         rows[name] = diagnose(
             make_policy(name, agent.config, seed=args.seed), agent.config, args.episodes, args.seed
         )
