@@ -30,22 +30,27 @@ from typing import Any, NamedTuple
 import numba as nb
 import numpy as np
 
-from skylane.association import HandoverBook, order_candidates, resolve_association
-from skylane.association.candidates import NO_BS, _candidate_sets, _rank, _weighted_rate
-from skylane.association.quota import _serving_load
+from skylane.association import HandoverBook
+from skylane.association.candidates import (
+    CANDIDATE_ORDERS,
+    NO_BS,
+    _candidate_sets,
+    _rank,
+    _reorder,
+    _weighted_rate,
+)
+from skylane.association.handover import _ho_probability, _record
+from skylane.association.quota import _resolve, _serving_load
 from skylane.config import SkylaneConfig
 from skylane.env.observation import build_observations, observation_bounds, observation_size
-from skylane.env.reward import CommSlot, comm_reward, learner_comm_reward, transport_reward
-from skylane.radio import LinkBudget, RadioParams, normalised_rate
-from skylane.radio.link import link_budget_rows
-from skylane.traffic import (
-    TrafficParams,
-    TrafficState,
-    altitude_m,
-    apply_meta_actions,
-    spawn_envs,
-    step_slot,
-)
+from skylane.env.reward import CommSlot, comm_reward_scalar, learner_comm_reward, transport_reward_scalar
+from skylane.radio import RadioParams, normalised_rate
+from skylane.radio.fast import link_budget_kernel
+from skylane.radio.link import _NO_DRAWS, kernel_scalars, row_coefficients
+from skylane.traffic import TrafficParams, TrafficState, altitude_m, spawn_envs
+from skylane.traffic.engine import run_substeps
+from skylane.traffic.layout import B_ACTIVE, B_AUTOPILOT, B_CRASHED, F_HEADING, F_SPEED, F_X, F_Y
+from skylane.traffic.meta_actions import _apply_meta_actions
 
 N_TRANSPORT_ACTIONS = 5  # highway-env DiscreteMetaAction: LANE_LEFT, IDLE, LANE_RIGHT, FASTER, SLOWER
 ACTION_BRANCHES = ("transport", "communication")
@@ -118,30 +123,6 @@ def _accumulate(acted, r_tran, r_comm, speed, rate, sir, connected, collided,
 
 
 @nb.njit(cache=True)
-def _serving_link(serving, sir_db, rate_bps, connected, sir0, rate0):
-    """Whether each UAV [E, U] is connected, and the SIR and rate of its serving link (BS 0's SIR and rate 0 for a
-    disconnected UAV)."""
-    for e in range(serving.shape[0]):
-        for k in range(serving.shape[1]):
-            connected[e, k] = serving[e, k] != NO_BS
-            i = max(serving[e, k], 0)
-            sir0[e, k] = sir_db[e, k, i]
-            rate0[e, k] = rate_bps[e, k, i] if connected[e, k] else 0.0
-
-
-@nb.njit(cache=True)
-def _ranked_candidates(d3d, sir_db, rate, flying, serving, n_rf, d_th, gamma_th, hysteresis, ho_penalty, cand, wr,
-                       load):  # fmt: skip
-    """candidate_sets, serving_load, weighted_rate and rank_candidates (skylane.association) in one compiled call,
-    into ``cand``, ``wr`` [E, U, n_rf] and ``load`` [E, B]: for one env copy, each of their calls and allocations
-    costs more than its loop."""
-    _candidate_sets(d3d, sir_db, flying, n_rf, d_th, gamma_th, serving, hysteresis, cand)
-    _serving_load(serving, load.shape[1], load)
-    _weighted_rate(rate, cand, serving, load, ho_penalty, wr)
-    _rank(cand, wr)
-
-
-@nb.njit(cache=True)
 def _action_mask(cand, mask):
     """Fill ``mask`` [E, U, 5 + n_rf] from the candidate lists [E, U, n_rf] (see AerialHighwayCore.action_mask)."""
     n_meta = mask.shape[2] - cand.shape[2]
@@ -150,17 +131,6 @@ def _action_mask(cand, mask):
             mask[e, k, :n_meta] = True
             for s in range(cand.shape[2]):
                 mask[e, k, n_meta + s] = cand[e, k, s] != NO_BS
-
-
-@nb.njit(cache=True)
-def _split_actions(actions, acted, choice, meta):
-    """The candidate index ``choice`` [E, U] and meta-action ``meta`` [E, V] (UAVs first) of each UAV flying, -1
-    for every other (and every background vehicle)."""
-    meta[:] = -1
-    for e in range(actions.shape[0]):
-        for k in range(actions.shape[1]):
-            choice[e, k] = actions[e, k, 1] if acted[e, k] else -1
-            meta[e, k] = actions[e, k, 0] if acted[e, k] else -1
 
 
 @nb.njit(cache=True)
@@ -183,6 +153,126 @@ def _slot_ends(
                 serving[e, k] = NO_BS
         for j in range(active.shape[1]):
             active[e, j] = active[e, j] and not crashed[e, j]
+
+
+@nb.njit(cache=True)
+def _associate(choice, order, quota, cand, wr, old, slot, ping_pong_slots, book, sir_db, rate_bps,
+               serving, handover, xi, connected, sir0, rate0):  # fmt: skip
+    """Step 1 of the slot in one compiled call (each call costs more than its loop on one env copy): the quota
+    resolution (resolve_association) into ``serving``, the slot count, the handover book's record (``handover``,
+    eta) and HO probabilities ``xi``, and whether each UAV [E, U] is connected, with the SIR and rate of its
+    serving link (BS 0's SIR and rate 0 for a disconnected UAV). ``book``: the HandoverBook's arrays in order."""
+    _resolve(choice, cand, wr, order, quota, sir_db.shape[2], serving)
+    for e in range(slot.shape[0]):
+        slot[e] += 1
+    handovers, ping_pongs, link_failures, left_bs, left_slot = book
+    _record(old, serving, slot, ping_pong_slots, handovers, ping_pongs, link_failures, left_bs, left_slot,
+            handover)  # fmt: skip
+    _ho_probability(handovers, slot, xi)
+    for e in range(serving.shape[0]):
+        for k in range(serving.shape[1]):
+            connected[e, k] = serving[e, k] != NO_BS
+            i = max(serving[e, k], 0)
+            sir0[e, k] = sir_db[e, k, i]
+            rate0[e, k] = rate_bps[e, k, i] if connected[e, k] else 0.0
+
+
+@nb.njit(cache=True)
+def _fly(f, ii, b, meta, autopilot, physics, acted, slot, duration, serving, norm_rate, xi, connected, rate0, sir0,
+         weights, tally, collided, airborne, truncated, flying, done, r_tran, r_comm):  # fmt: skip
+    """Steps 2-4 of the slot in one compiled call: the meta-actions and the physics of the slot (``physics``: the
+    packed TrafficParams, its set-points, top index, lanes and substeps), how the slot ended (``_slot_ends``), the
+    rewards r_tran (Eq. 13, 0 where the UAV did not act) and r_comm (Eq. 14; ``weights``: v_min, v_max, w1, w2,
+    w3) and their episode sums (``tally``: the _Tally's arrays in order). ``autopilot`` [E, U]: the UAVs it flies."""
+    p, target_speeds, top_index, lanes_count, n_substeps = physics
+    n_uavs = acted.shape[1]
+    b[:, B_AUTOPILOT, :n_uavs] = autopilot
+    _apply_meta_actions(f, ii, b, meta, p, target_speeds, top_index, lanes_count)  # in range: _split_actions
+    crashed_now = np.empty((f.shape[0], f.shape[2]), dtype=np.bool_)
+    run_substeps(f, ii, b, p, lanes_count, n_substeps, crashed_now, np.empty(3 * f.shape[2] + 20))
+    _slot_ends(acted, crashed_now, slot, duration, b[:, B_ACTIVE], b[:, B_CRASHED], serving, collided, airborne,
+               truncated, flying, done)  # fmt: skip
+    v_min, v_max, w1, w2, w3 = weights
+    speed = f[:, F_SPEED, :n_uavs]
+    for e in range(acted.shape[0]):
+        for k in range(n_uavs):
+            r_tran[e, k] = (
+                transport_reward_scalar(speed[e, k], collided[e, k], v_min, v_max, w1, w2)
+                if acted[e, k]
+                else 0.0
+            )
+            r_comm[e, k] = comm_reward_scalar(norm_rate[e, k], xi[e, k], connected[e, k], w3)
+    ret_tran, ret_comm, slots, speed_sum, rate_sum, sir_sum, links, collisions = tally
+    _accumulate(acted, r_tran, r_comm, speed, rate0, sir0, connected, collided,
+                ret_tran, ret_comm, slots, speed_sum, rate_sum, sir_sum, links, collisions)  # fmt: skip
+
+
+@nb.njit(cache=True)
+def _observe_envs(envs, flying, f, b, z, cos_h, sin_h, bs_xy, row_coef, los_u, shadow_n, radio, assoc, view,
+                  serving_all, slot_all, handovers_all, d3d_all, sir_all, rate_all, cand_all, wr_all, load_all,
+                  obs_all, mask):  # fmt: skip
+    """Step 5 of the slot (and the first observation of an episode) for env copies ``envs`` in one compiled call:
+    the link budget (radio.fast's kernel; ``radio``: its scalars), the candidate sets, the serving load, the WR
+    ranking and the candidate order (``assoc``: d_th, gamma_th, exit hysteresis, HO penalty and the index of
+    association.candidate_order), the HO probabilities and the observations (``view``: build_observations'
+    scalars), written into the state's arrays (``*_all``) at those copies, then the action mask of every copy.
+
+    ``flying`` [len(envs), U]; ``z`` [len(envs) * U] the UAVs' altitudes, ``cos_h`` / ``sin_h`` [len(envs), V] of
+    every vehicle's heading and the draws [len(envs) * U, B] (shape (0, 0) where not drawn) come from NumPy, whose
+    results compiled code need not reproduce to the bit."""
+    n, n_uavs = flying.shape
+    n_bs, n_rf, n_veh = bs_xy.shape[1], cand_all.shape[2], f.shape[2]
+    rows = n * n_uavs
+    xyz, row_env = np.empty((3, rows)), np.empty(rows, dtype=np.int64)
+    serving, slot = np.empty((n, n_uavs), dtype=np.int64), np.empty(n, dtype=np.int64)
+    handovers, previous = np.empty((n, n_uavs), dtype=np.int64), np.empty((n, n_uavs, n_rf), dtype=np.int64)
+    x, y, vx, vy = np.empty((n, n_veh)), np.empty((n, n_veh)), np.empty((n, n_veh)), np.empty((n, n_veh))
+    active = np.empty((n, n_veh), dtype=np.bool_)
+    for j in range(n):
+        e = envs[j]
+        slot[j] = slot_all[e]
+        for k in range(n_uavs):
+            r = j * n_uavs + k
+            row_env[r] = e
+            xyz[0, r], xyz[1, r], xyz[2, r] = f[e, F_X, k], f[e, F_Y, k], z[r]
+            serving[j, k], handovers[j, k] = serving_all[e, k], handovers_all[e, k]
+            # the last slot's lists, for "stable"; none at the start of an episode
+            for s in range(n_rf):
+                previous[j, k, s] = NO_BS if slot[j] == 0 else cand_all[e, k, s]
+        for v in range(n_veh):
+            x[j, v], y[j, v], active[j, v] = f[e, F_X, v], f[e, F_Y, v], b[e, B_ACTIVE, v]
+            vx[j, v], vy[j, v] = f[e, F_SPEED, v] * cos_h[j, v], f[e, F_SPEED, v] * sin_h[j, v]
+
+    h_bs, fspl_a, los_floor, nlos_floor, excess, eta_los, eta_nlos, tx, n_el, sin_tilt, noise_mw, bw, consts = radio  # fmt: skip
+    budget = np.empty((5, rows, n_bs))  # LinkBudget's fields
+    link_budget_kernel(bs_xy, h_bs, xyz, row_env, row_coef, fspl_a, los_floor, nlos_floor, excess, eta_los, eta_nlos,
+                       los_u, shadow_n, tx, n_el, sin_tilt, noise_mw, bw, consts,
+                       budget[0], budget[1], budget[2], budget[3], budget[4])  # fmt: skip
+    d3d = budget[1].reshape((n, n_uavs, n_bs))
+    sir = budget[3].reshape((n, n_uavs, n_bs))
+    rate = budget[4].reshape((n, n_uavs, n_bs))
+
+    d_th, gamma_th, hysteresis, ho_penalty, order = assoc
+    cand, wr = np.empty((n, n_uavs, n_rf), dtype=np.int64), np.empty((n, n_uavs, n_rf))
+    load = np.empty((n, n_bs), dtype=np.int64)
+    _candidate_sets(d3d, sir, flying, n_rf, d_th, gamma_th, serving, hysteresis, cand)
+    _serving_load(serving, n_bs, load)
+    _weighted_rate(rate, cand, serving, load, ho_penalty, wr)
+    _rank(cand, wr)
+    if order > 0:  # CANDIDATE_ORDERS: 0 "wr" (the ranking itself), 1 "serving_first", 2 "stable"
+        _reorder(cand, wr, serving, previous, order == 2)
+
+    xi = np.empty((n, n_uavs))
+    _ho_probability(handovers, slot, xi)
+    centre_y, y_scale, x_range, v_range, quota, sir_lo, sir_hi, vehicles_count = view
+    obs = np.empty((n, n_uavs, obs_all.shape[2]), dtype=np.float32)
+    build_observations(x, y, vx, vy, active, flying, n_uavs, centre_y, y_scale, x_range, v_range, cand, sir, load,
+                       quota, serving, xi, sir_lo, sir_hi, vehicles_count, obs)  # fmt: skip
+    for j in range(n):
+        e = envs[j]
+        d3d_all[e], sir_all[e], rate_all[e] = d3d[j], sir[j], rate[j]
+        cand_all[e], wr_all[e], load_all[e], obs_all[e] = cand[j], wr[j], load[j], obs[j]
+    _action_mask(cand_all, mask)
 
 
 @dataclass
@@ -271,6 +361,18 @@ def check_actions(actions: np.ndarray, flying: np.ndarray, action_dims: tuple[in
     The error names the env copy, the UAV and the branch. Actions of UAVs that are not flying are ignored by the core,
     so they are not checked.
     """
+    choice, meta = np.empty(flying.shape, dtype=np.int64), np.empty(flying.shape, dtype=np.int64)
+    return _checked_split(actions, flying, action_dims, choice, meta)
+
+
+def _checked_split(
+    actions: np.ndarray,
+    flying: np.ndarray,
+    action_dims: tuple[int, int],
+    choice: np.ndarray,
+    meta: np.ndarray,
+) -> np.ndarray:
+    """check_actions' int64 actions, split into ``choice`` and ``meta`` (see ``_split_actions``)."""
     actions = np.asarray(actions)
     shape = (*flying.shape, 2)
     if actions.shape != shape:
@@ -284,7 +386,7 @@ def check_actions(actions: np.ndarray, flying: np.ndarray, action_dims: tuple[in
         )
     # an unsigned value past int64 wraps negative: still out of range
     checked = actions.astype(np.int64, copy=False)
-    bad = _first_bad_action(checked, flying, *action_dims)
+    bad = _split_actions(checked, flying, *action_dims, choice, meta)
     if bad >= 0:
         e, k, d = np.unravel_index(bad, shape)
         raise ValueError(
@@ -295,15 +397,20 @@ def check_actions(actions: np.ndarray, flying: np.ndarray, action_dims: tuple[in
 
 
 @nb.njit(cache=True)
-def _first_bad_action(actions, flying, n_meta, n_rf):
-    """The flat index into [E, U, 2] of the first out-of-range action of a flying UAV, or -1: one compiled pass
-    instead of the five NumPy operations that cost as much as a one-env step's physics."""
+def _split_actions(actions, flying, n_meta, n_rf, choice, meta):
+    """The flat index into [E, U, 2] of the first out-of-range action of a flying UAV, or -1, and the split: the
+    candidate index ``choice`` [E, U] and meta-action ``meta`` [E, V] (UAVs first) of each UAV flying, -1 for
+    every other (and every background vehicle). One compiled pass instead of the NumPy operations that cost as
+    much as a one-env step's physics."""
+    meta[:] = -1
     for e in range(actions.shape[0]):
         for k in range(actions.shape[1]):
+            choice[e, k] = -1
             if flying[e, k]:
                 for d, n in ((0, n_meta), (1, n_rf)):
                     if not 0 <= actions[e, k, d] < n:
                         return (e * actions.shape[1] + k) * 2 + d
+                choice[e, k], meta[e, k] = actions[e, k, 1], actions[e, k, 0]
     return -1
 
 
@@ -351,6 +458,19 @@ class AerialHighwayCore:
         self.state = CoreState.empty(E, U, B, self.n_rf, self.n_vehicles, self.obs_dim)
         self._fixed_order = np.ascontiguousarray(np.broadcast_to(np.arange(U), (E, U)))
         self._every_env = np.arange(E)
+        self._no_autopilot = np.zeros((E, U), dtype=bool)
+        # the slot's arrays that never leave step(), allocated once (on one env copy, allocating them costs as much as
+        # a kernel call): the split actions (choice [E, U], meta [E, V]), xi, the serving link's SIR and rate, and
+        # the connected and airborne masks [E, U]
+        self._scratch = (
+            np.empty((E, U), dtype=np.int64), np.empty((E, self.n_vehicles), dtype=np.int64),
+            *np.empty((3, E, U)), *np.empty((2, E, U), dtype=bool),
+        )  # fmt: skip
+        # the slot kernels' scalars, converted once (per call they would cost more than a kernel on one env copy)
+        tp, rw = self.traffic_params, config.reward
+        self._physics = (tp._packed, tp._target_speeds, tp._top_index, tp.lanes_count, tp.substeps_per_slot)
+        self._weights = tuple(float(w) for w in (config.uavs.v_min, config.uavs.v_max, rw.w1, rw.w2, rw.w3))
+        self._statics = _observe_statics(config, self.radio_params)
 
     @staticmethod
     def _initial_layout(config: SkylaneConfig) -> np.ndarray | None:
@@ -389,8 +509,14 @@ class AerialHighwayCore:
     def _start_episodes(self, envs: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         self._reset_envs(envs)
         state = self.state
-        _observe(state, self.config, self.traffic_params, self.radio_params, envs, state.flying[envs])
-        return state.obs.copy(), self.action_mask()
+        mask = self._observe(envs, state.flying[envs])
+        return state.obs.copy(), mask
+
+    def _observe(self, envs: np.ndarray, flying: np.ndarray) -> np.ndarray:
+        """``_observe`` of env copies ``envs`` in this core's state; returns every copy's action mask."""
+        return _observe(
+            self.state, self.config, self.traffic_params, self.radio_params, envs, flying, self._statics
+        )
 
     def _reset_envs(self, envs: np.ndarray) -> None:
         uav, state = self.config.uavs, self.state
@@ -428,59 +554,43 @@ class AerialHighwayCore:
         state = self.state
         if not state.rngs:
             raise RuntimeError("call reset() before step()")
-        actions = check_actions(actions, state.flying, self.action_dims)
+        choice, meta, xi, sir0, rate0, connected, airborne = self._scratch
+        _checked_split(actions, state.flying, self.action_dims, choice, meta)
         E, U = self.n_envs, self.n_uavs
         cfg = self.config
         acted = state.flying.copy()
 
-        # 1. association: quota resolution in a random order (only draws it when a BS could overflow); the
-        # meta-actions are split off here too, for step 3
-        choice, meta = np.empty((E, U), dtype=np.int64), np.empty((E, self.n_vehicles), dtype=np.int64)
-        _split_actions(actions, acted, choice, meta)
+        # 1. association: quota resolution in a random order (only draws it when a BS could overflow), handovers,
+        # and the serving link of the geometry the UAVs observed
         order = self._service_order()
-        old = state.serving
-        state.serving = resolve_association(
-            choice, state.cand, state.wr, order, cfg.association.quota, self.n_bs
-        )
-        state.slot += 1
-        handover = state.book.record(old, state.serving, state.slot, cfg.association.ping_pong_slots)
-        xi = state.book.ho_probability(state.slot)
-
-        # 2. communication reward on the serving link of the geometry the UAVs observed (Eq. 14); the metrics always
-        # count Eq. 14, whatever reward.handover_cost the learner is given
-        connected, (sir0, rate0) = np.empty((E, U), dtype=bool), np.empty((2, E, U))
-        _serving_link(state.serving, state.sir_db, state.rate_bps, connected, sir0, rate0)
-        norm_rate = normalised_rate(sir0, cfg.reward.sir_ref_db)
-        # 0 where it did not act too: a UAV that did not act is not connected (resolve_association)
-        r_eq14 = comm_reward(norm_rate, xi, connected, cfg.reward.w3)
+        old, book = state.serving, state.book
+        state.serving, handover = np.empty((E, U), dtype=np.int64), np.empty((E, U), dtype=bool)
+        _associate(choice, order, int(cfg.association.quota), state.cand, state.wr, old, state.slot,
+                   cfg.association.ping_pong_slots, (book.handovers, book.ping_pongs, book.link_failures,
+                   book.left_bs, book.left_slot), state.sir_db, state.rate_bps, state.serving, handover, xi,
+                   connected, sir0, rate0)  # fmt: skip
+        # 2.-4. the comm reward (Eq. 14) on that link, the meta-actions and the slot's physics, terminations and
+        # truncations, the transport reward (Eq. 13) and the episode sums. The metrics always count Eq. 14, whatever
+        # reward.handover_cost the learner is given.
+        norm_rate = normalised_rate(sir0, cfg.reward.sir_ref_db)  # in NumPy: its log2 and power, to the bit
+        ends = np.empty((3, E, U), dtype=bool)
+        collided, truncated, flying, done = ends[0], ends[1], ends[2], np.empty(E, dtype=bool)
+        rewards = np.empty((2, E, U), dtype=np.float32)
+        r_tran, r_eq14 = rewards[0], rewards[1]
+        traffic, t = state.traffic, state.tally
+        _fly(traffic.f, traffic.i, traffic.b, meta, self._autopilot(autopilot, acted), self._physics, acted,
+             state.slot, cfg.episode.duration, state.serving, norm_rate, xi, connected, rate0, sir0, self._weights,
+             (t.ret_tran, t.ret_comm, t.slots, t.speed, t.rate, t.sir, t.connected, t.collided),
+             collided, airborne, truncated, flying, done, r_tran, r_eq14)  # fmt: skip
         r_comm = r_eq14
         if cfg.reward.handover_cost != "cumulative":  # the learner's own form (Eq. 14 is r_eq14 already)
             slot = CommSlot(norm_rate, connected, handover, xi)
             r_comm = np.where(acted, learner_comm_reward(slot, cfg.reward), 0.0)
-
-        # 3. transport: meta-actions at the first substep, then the slot's physics
-        state.traffic.autopilot[:, :U] = self._autopilot(autopilot, acted)
-        apply_meta_actions(state.traffic, self.traffic_params, meta)
-        crashed_now = step_slot(state.traffic, self.traffic_params)
-
-        # 4. transport reward (Eq. 13), terminations, truncations
-        collided, airborne, truncated, flying = np.empty((4, E, U), dtype=bool)
-        done = np.empty(E, dtype=bool)
-        traffic = state.traffic
-        _slot_ends(acted, crashed_now, state.slot, cfg.episode.duration, traffic.active, traffic.crashed,
-                   state.serving, collided, airborne, truncated, flying, done)  # fmt: skip
-        speed = traffic.speed[:, :U]
-        r_tran = transport_reward(
-            speed, collided, cfg.uavs.v_min, cfg.uavs.v_max, cfg.reward.w1, cfg.reward.w2
-        )
-        r_tran = np.where(acted, r_tran, 0.0)
         terminated = collided
 
-        self._tally(acted, r_tran, r_eq14, speed, rate0, sir0, connected, collided)
-
         # 5. link budget, candidates and observation at the new positions, of the UAVs still in the air
-        _observe(state, cfg, self.traffic_params, self.radio_params, self._every_env, airborne, xi)
-        next_obs, next_mask = state.obs.copy(), self.action_mask()
+        next_mask = self._observe(self._every_env, airborne)
+        next_obs = state.obs.copy()
         state.flying = flying
 
         serving = state.serving.copy()  # before any reset below
@@ -494,10 +604,10 @@ class AerialHighwayCore:
             serving, handover,
         )  # fmt: skip
 
-    def _autopilot(self, autopilot: np.ndarray | None, acted: np.ndarray) -> np.ndarray | bool:
-        """Which UAVs the autopilot flies this slot; float set-points become their target speeds."""
+    def _autopilot(self, autopilot: np.ndarray | None, acted: np.ndarray) -> np.ndarray:
+        """Which UAVs [E, U] the autopilot flies this slot; float set-points become their target speeds."""
         if autopilot is None:
-            return False
+            return self._no_autopilot
         autopilot = np.asarray(autopilot)
         if autopilot.dtype.kind != "f":
             return autopilot.astype(bool) & acted
@@ -523,31 +633,32 @@ class AerialHighwayCore:
         return mask
 
     # ------------------------------------------------------------------------------------------------- metrics
-    def _tally(self, acted, r_tran, r_comm, speed, rate, sir, connected, collided) -> None:
-        t = self.state.tally
-        _accumulate(acted, r_tran, r_comm, speed, rate, sir, connected, collided,
-                    t.ret_tran, t.ret_comm, t.slots, t.speed, t.rate, t.sir, t.connected, t.collided)  # fmt: skip
-
     def _episode_metrics(self, e: int) -> dict[str, Any]:
         """docs/MODEL.md section 8 for env copy e's finished episode; returns are per-UAV means of the episode sums."""
         t, b = self.state.tally, self.state.book
-        slots = t.slots[e].sum()
-        links = t.connected[e].sum()
-        collisions = int(t.collided[e].sum())
+        # every per-UAV sum in one reduction each for the floats and the counters: row by row, NumPy sums each row
+        # as it sums it alone (the same pairwise order), and a mean is that sum / U
+        rows = (t.ret_tran, t.ret_comm, t.slots, t.speed, t.rate, t.sir, t.connected, t.collided)
+        ret_tran, ret_comm, slots, speed, rate, sir, links, collided = (
+            np.stack([v[e] for v in rows]).sum(1).tolist()
+        )
+        rows = (b.handovers, b.ping_pongs, b.link_failures)
+        handovers, ping_pongs, link_failures = np.stack([v[e] for v in rows]).sum(1).tolist()
+        U, collisions = self.n_uavs, int(collided)
         return {
             "env": int(e),
-            "transport_return": float(t.ret_tran[e].mean()),
-            "comm_return": float(t.ret_comm[e].mean()),
-            "handovers": int(b.handovers[e].sum()),
-            "ho_rate": float(b.handovers[e].sum() / max(slots, 1)),
-            "ping_pongs": int(b.ping_pongs[e].sum()),
-            "link_failures": int(b.link_failures[e].sum()),
-            "outage": float(1.0 - links / max(slots, 1)),
+            "transport_return": ret_tran / U,
+            "comm_return": ret_comm / U,
+            "handovers": handovers,
+            "ho_rate": handovers / max(slots, 1),
+            "ping_pongs": ping_pongs,
+            "link_failures": link_failures,
+            "outage": 1.0 - links / max(slots, 1),
             "collisions": collisions,
-            "collision_rate": collisions / self.n_uavs,
-            "mean_speed": float(t.speed[e].sum() / max(slots, 1)),
-            "mean_rate_mbps": float(t.rate[e].sum() / max(slots, 1) / 1e6),
-            "mean_sir_db": float(t.sir[e].sum() / links) if links else float("nan"),
+            "collision_rate": collisions / U,
+            "mean_speed": speed / max(slots, 1),
+            "mean_rate_mbps": rate / max(slots, 1) / 1e6,
+            "mean_sir_db": sir / links if links else float("nan"),
             "length": int(self.state.slot[e]),
         }
 
@@ -575,6 +686,19 @@ class AerialHighwayCore:
 
 
 # ---------------------------------------------------------------------------------------------------- observation
+def _observe_statics(config: SkylaneConfig, radio_params: RadioParams) -> tuple[tuple, tuple, tuple]:
+    """The scalars of ``_observe_envs`` (radio, assoc, view) under ``config``."""
+    assoc, ob, hw = config.association, config.observation, config.highway
+    h_bs, before, after = kernel_scalars(radio_params)
+    return (
+        (h_bs, *before, *after),
+        (float(assoc.d_th_m), float(assoc.gamma_th_db), float(assoc.exit_hysteresis_db), float(assoc.ho_penalty),
+         CANDIDATE_ORDERS.index(assoc.candidate_order)),
+        (hw.center_y_m, hw.lanes_count * hw.lane_width_m, ob.x_range_m, ob.v_range, float(assoc.quota),
+         ob.sir_range_db[0], ob.sir_range_db[1], ob.vehicles_count),
+    )  # fmt: skip
+
+
 def _observe(
     state: CoreState,
     config: SkylaneConfig,
@@ -582,58 +706,37 @@ def _observe(
     radio_params: RadioParams,
     envs: np.ndarray,
     flying: np.ndarray,
-    xi: np.ndarray | None = None,
-) -> None:
+    statics: tuple[tuple, tuple, tuple] | None = None,
+) -> np.ndarray:
     """Link budget, candidate sets, WR ranking and observations of env copies ``envs`` at the geometry of ``state``,
     written into its ``d3d_m``, ``sir_db``, ``rate_bps``, ``cand``, ``wr``, ``load`` and ``obs`` (the radio draws
-    come from its generators). ``flying`` [len(envs), U] bool: the UAVs of those copies in the air; only they get
-    candidates and an observation. ``xi`` [E, U]: the HO probabilities of every copy, if the caller has them."""
-    assoc, U = config.association, config.uavs.n_uavs
+    come from its generators); returns the action mask [E, U, 5 + n_rf] of every copy. ``flying`` [len(envs), U]
+    bool: the UAVs of those copies in the air; only they get candidates and an observation. ``statics``:
+    ``_observe_statics`` of the config (the core keeps them)."""
+    radio, assoc, view = statics or _observe_statics(config, radio_params)
+    U, B = config.uavs.n_uavs, config.bs.n_bs
     whole = len(envs) == len(state.slot)
     sel = slice(None) if whole else envs
     st = state.traffic
-    n, B = len(envs), config.bs.n_bs
-    # the link budget in the kernel's layout (x, y, z rows of the (env, UAV) pairs; out [field, env, UAV, BS])
-    xyz = np.empty((3, n, U))
-    x, y = st.x[sel], st.y[sel]
-    xyz[0], xyz[1], xyz[2] = x[:, :U], y[:, :U], altitude_m(st, traffic_params)[sel, :U]
+    heading = st.f[sel, F_HEADING]
+    # the UAVs' altitudes (altitude_m's); on a flat highway one value, without asking for every vehicle's
+    if traffic_params.lane_altitudes_m is None:
+        z = np.empty(len(envs) * U)
+        z.fill(traffic_params.altitude_m)
+    else:
+        z = np.ascontiguousarray(altitude_m(st, traffic_params)[sel, :U]).reshape(-1)
     los_u, shadow_n = _radio_draws(radio_params, state.rngs, envs, (U, B))
-    budget = np.empty((len(LinkBudget._fields), n, U, B))
-    link_budget_rows(
-        radio_params,
-        state.bs_xy[sel],
-        xyz.reshape(3, n * U),
-        None if los_u is None else los_u.reshape(n * U, B),
-        None if shadow_n is None else shadow_n.reshape(n * U, B),
-        budget.reshape(len(LinkBudget._fields), n * U, B),
-    )
-    lb = LinkBudget(*budget)
-    serving = state.serving[sel]
-    cand, wr = np.empty((n, U, assoc.n_rf), dtype=np.int64), np.empty((n, U, assoc.n_rf))
-    load = np.empty((n, B), dtype=np.int64)
-    _ranked_candidates(
-        lb.d3d_m, lb.sir_db, lb.rate_bps, flying, serving, assoc.n_rf, float(assoc.d_th_m),
-        float(assoc.gamma_th_db), float(assoc.exit_hysteresis_db), float(assoc.ho_penalty), cand, wr, load,
+    n_draws = (len(envs) * U, B)
+    mask = np.empty((*state.serving.shape, N_TRANSPORT_ACTIONS + config.association.n_rf), dtype=bool)
+    _observe_envs(
+        envs, flying, st.f, st.b, z, np.cos(heading), np.sin(heading), state.bs_xy,
+        row_coefficients(radio_params, z),
+        _NO_DRAWS if los_u is None else los_u.reshape(n_draws),
+        _NO_DRAWS if shadow_n is None else shadow_n.reshape(n_draws),
+        radio, assoc, view, state.serving, state.slot, state.book.handovers,
+        state.d3d_m, state.sir_db, state.rate_bps, state.cand, state.wr, state.load, state.obs, mask,
     )  # fmt: skip
-    if assoc.candidate_order != "wr":
-        # the last slot's lists, for "stable"; none at the start of an episode
-        previous = np.where((state.slot[sel] == 0)[:, None, None], NO_BS, state.cand[sel])
-        cand, wr = order_candidates(cand, wr, serving, previous, assoc.candidate_order)
-    state.d3d_m[sel], state.sir_db[sel], state.rate_bps[sel] = lb.d3d_m, lb.sir_db, lb.rate_bps
-    state.cand[sel], state.wr[sel], state.load[sel] = cand, wr, load
-
-    heading, speed = st.heading[sel], st.speed[sel]
-    vx, vy = speed * np.cos(heading), speed * np.sin(heading)
-    xi = (state.book.ho_probability(state.slot) if xi is None else xi)[sel]
-    ob, hw = config.observation, config.highway
-    out = state.obs if whole else np.empty((len(envs), U, state.obs.shape[-1]), dtype=np.float32)
-    build_observations(
-        x, y, vx, vy, st.active[sel], flying, U, hw.center_y_m,
-        hw.lanes_count * hw.lane_width_m, ob.x_range_m, ob.v_range, cand, lb.sir_db, load,
-        float(assoc.quota), serving, xi, ob.sir_range_db[0], ob.sir_range_db[1], ob.vehicles_count, out,
-    )  # fmt: skip
-    if not whole:
-        state.obs[sel] = out
+    return mask
 
 
 def _radio_draws(

@@ -44,9 +44,25 @@ def _ufunc(signatures: list[str]) -> Callable[[Callable], np.ufunc]:
     return lambda function: nb.vectorize(signatures, cache=True)(function).ufunc
 
 
-# Eqs. 13 and 14 as compiled ufuncs, one pass per call: as NumPy expressions they were a dozen operations each, and
-# on the few UAVs of a one-env step every operation costs its dispatch. The same IEEE operations in the same order
-# (numba contracts no multiply-adds without fastmath), so the rewards are the same to the bit.
+# Eqs. 13 and 14 per UAV, compiled: the env core's slot kernel calls these, and the public functions are ufuncs of
+# them (one pass per call: as NumPy expressions they were a dozen operations each, and on the few UAVs of a one-env
+# step every operation costs its dispatch). The same IEEE operations in the same order (numba contracts no
+# multiply-adds without fastmath), so the rewards are the same to the bit.
+@nb.njit(cache=True)
+def transport_reward_scalar(speed, collided, v_min, v_max, w1, w2):
+    """Eq. 13 of one UAV, float64 (the float32 of :func:`transport_reward` rounds it)."""
+    span = max(v_max - v_min, 1e-12)
+    scaled = min(max((abs(speed) - v_min) / span, 0.0), 1.0)
+    raw = w1 * scaled - w2 * collided
+    return (raw + w2) / (w1 + w2)
+
+
+@nb.njit(cache=True)
+def comm_reward_scalar(norm_rate, ho_probability, connected, w3):
+    """Eq. 14 of one UAV, float64 (the float32 of :func:`comm_reward` rounds it)."""
+    return w3 * norm_rate * (1.0 - min(1.0, ho_probability)) if connected else 0.0
+
+
 @_ufunc(
     [
         "float32(float64, boolean, float64, float64, float64, float64)",
@@ -54,15 +70,12 @@ def _ufunc(signatures: list[str]) -> Callable[[Callable], np.ufunc]:
     ]
 )
 def _transport_reward(speed, collided, v_min, v_max, w1, w2):
-    span = max(v_max - v_min, 1e-12)
-    scaled = min(max((abs(speed) - v_min) / span, 0.0), 1.0)
-    raw = w1 * scaled - w2 * collided
-    return (raw + w2) / (w1 + w2)
+    return transport_reward_scalar(speed, collided, v_min, v_max, w1, w2)
 
 
 @_ufunc(["float32(float64, float64, boolean, float64)"])
 def _comm_reward(norm_rate, ho_probability, connected, w3):
-    return w3 * norm_rate * (1.0 - min(1.0, ho_probability)) if connected else 0.0
+    return comm_reward_scalar(norm_rate, ho_probability, connected, w3)
 
 
 def comm_reward(

@@ -214,6 +214,11 @@ def _row_coefficients(scenario: str, fc_ghz: float, heights: bytes) -> np.ndarra
     return out
 
 
+def row_coefficients(params: RadioParams, heights: np.ndarray) -> np.ndarray:
+    """fast.ROW_COEFFICIENTS [8, R] of UAV rows at ``heights`` [R] (read-only, cached by value)."""
+    return _row_coefficients(params.scenario, params.fc_ghz, heights.tobytes())
+
+
 def _kernel_array(a: np.ndarray) -> np.ndarray:
     """C-contiguous, writeable float64 (a copy only where needed): one numba signature for every call, since
     numba compiles read-only inputs (e.g. broadcast views) separately."""
@@ -238,10 +243,10 @@ def _row_envs(n_env: int, n_uav: int) -> np.ndarray:
 
 
 @functools.lru_cache(maxsize=16)
-def _kernel_scalars(params: RadioParams) -> tuple[float, tuple, tuple]:
+def kernel_scalars(params: RadioParams) -> tuple[float, tuple, tuple]:
     """The scalar arguments of ``link_budget_kernel``, which only depend on ``params``: the BS height, the ones
     before the draws and the ones after them. Cached: converting them costs more than the kernel for one env
-    copy."""
+    copy (the env core asks once and keeps them)."""
     scenario = get_scenario(params.scenario)
     noise_dbm = params.noise_dbm
     before = (
@@ -319,14 +324,14 @@ def link_budget_rows(
     None where ``params`` do not use them; all float64, C-contiguous and writeable. Writes the fields of
     ``LinkBudget`` into ``out`` [5, E * U, B].
     """
-    h_bs, before, after = _kernel_scalars(params)
+    h_bs, before, after = kernel_scalars(params)
     n_env, n_rows = bs_xy.shape[0], uav_rows.shape[1]
     _link_budget_kernel()(
         bs_xy,
         h_bs,
         uav_rows,
         _row_envs(n_env, n_rows // n_env),
-        _row_coefficients(params.scenario, params.fc_ghz, uav_rows[2].tobytes()),
+        row_coefficients(params, uav_rows[2]),
         *before,
         _NO_DRAWS if los_u is None else los_u,
         _NO_DRAWS if shadow_n is None else shadow_n,

@@ -6,9 +6,26 @@ import math
 from collections.abc import Sequence
 
 import numpy as np
+from numba import njit
 
 from .params import TrafficParams
 from .speeds import speed_to_index
+
+
+@njit(cache=True)  # not a traffic kernel: it allocates (once per spawn)
+def _too_close(xs: np.ndarray, lanes: np.ndarray, lanes_count: int, length: float) -> bool:
+    """Whether two vehicles of a copy [copies, n] overlap: all headings are 0 at spawn, so bodies overlap iff
+    |dx| < length in one lane, and in x order a lane's closest pair are neighbours (one compiled pass: sorting and
+    comparing in NumPy cost more than the rest of the spawn)."""
+    last = np.empty(lanes_count)
+    for c in range(xs.shape[0]):
+        last[:] = -np.inf
+        for k in np.argsort(xs[c]):
+            lane = lanes[c, k]
+            if xs[c, k] - last[lane] < length:
+                return True
+            last[lane] = xs[c, k]
+    return False
 
 
 def _near_split(total: int, bins: int) -> list[int]:
@@ -125,18 +142,10 @@ def spawn_envs(
 
     span = xs[:, -1:] - xs[:, :1]
     long = span[:, 0] > x_hi - x_lo
-    if np.any(long):
+    if long.any():
         xs[long] = x_lo + (xs[long] - x_lo) * ((x_hi - x_lo) / span[long])
 
-    # overlap check along each lane (all headings are 0 at spawn, so bodies overlap iff |dx| < length):
-    # sorted by (lane, x), a copy overlaps iff two neighbours in the same lane are closer than a body length
-    by_lane = np.lexsort((xs, lanes), axis=-1)
-    sorted_x = np.take_along_axis(xs, by_lane, axis=1)
-    sorted_lane = np.take_along_axis(lanes, by_lane, axis=1)
-    too_close = (sorted_lane[:, 1:] == sorted_lane[:, :-1]) & (
-        np.diff(sorted_x, axis=1) < params.vehicle_length
-    )
-    if np.any(too_close):
+    if _too_close(xs, lanes, lanes_count, params.vehicle_length):
         raise ValueError(
             f"cannot place {n_controlled} controlled + {n_background} background UAVs in "
             f"x_range = {x_range} on {params.lanes_count} lanes without overlapping "

@@ -39,6 +39,12 @@ from .layout import (
 from .params import TrafficParams
 from .speeds import speed_to_index
 
+_KNOWN_FIELDS = frozenset(FLOAT_FIELDS) | frozenset(INT_FIELDS) | frozenset(BOOL_FIELDS)
+_ZERO_DEFAULT_FLOATS = (
+    ("sin_beta", F_SIN_BETA), ("acceleration", F_ACCELERATION), ("impact_x", F_IMPACT_X), ("impact_y", F_IMPACT_Y),
+)  # fmt: skip
+_ZERO_DEFAULT_BOOLS = (("crashed", B_CRASHED), ("autopilot", B_AUTOPILOT), ("has_impact", B_HAS_IMPACT))
+
 
 def _row(kind: str, index: int, doc: str) -> property:
     def get(self: TrafficState) -> np.ndarray:
@@ -178,10 +184,9 @@ class TrafficState:
         for key in ("x", "y", "speed"):
             if key not in arrays:
                 raise ValueError(f"write_env needs key {key!r}")
-        known = set(FLOAT_FIELDS) | set(INT_FIELDS) | set(BOOL_FIELDS)
-        unknown = set(arrays) - known
+        unknown = set(arrays) - _KNOWN_FIELDS
         if unknown:
-            raise ValueError(f"write_env got unknown keys {sorted(unknown)}; known: {sorted(known)}")
+            raise ValueError(f"write_env got unknown keys {sorted(unknown)}; known: {sorted(_KNOWN_FIELDS)}")
         x = np.asarray(arrays["x"], dtype=np.float64)
         shape = (envs.size, x.shape[-1] if x.ndim else 0)
         if x.shape != shape or not 1 <= shape[1] <= n_vehicles:
@@ -200,7 +205,10 @@ class TrafficState:
             return int(b), int(k)
 
         def for_kernel(value: np.ndarray) -> np.ndarray:
-            # one compiled specialisation: C-contiguous, writable (broadcast views are neither)
+            # one compiled specialisation: C-contiguous, writable (broadcast views are neither); np.require only
+            # where needed, since it costs more than the checks (the env core writes every episode of every copy)
+            if value.flags.c_contiguous and value.flags.writeable:
+                return value
             return np.require(value, requirements=["C", "W"])
 
         y = get("y", 0.0, np.float64)
@@ -208,20 +216,20 @@ class TrafficState:
         heading = get("heading", 0.0, np.float64)
         controlled = get("controlled", False, np.bool_)
         for name, values in (("x", x), ("y", y), ("heading", heading)):
-            if not np.all(np.isfinite(values)):
+            if not np.isfinite(values).all():
                 b, k = first(~np.isfinite(values))
                 raise ValueError(
                     f"env copy {envs[b]}, vehicle {k}: {name} = {float(values[b, k])!r} must be finite"
                 )
         bad_speed = ~(speed >= 0) | ~np.isfinite(speed)
-        if np.any(bad_speed):
+        if bad_speed.any():
             b, k = first(bad_speed)
             raise ValueError(
                 f"env copy {envs[b]}, vehicle {k}: speed = {float(speed[b, k])!r} must be finite and >= 0 m/s"
             )
         lane = np.empty(shape, np.int64)
         target_speed = np.array(get("target_speed", speed, np.float64))
-        if not np.all(np.isfinite(target_speed)):
+        if not np.isfinite(target_speed).all():
             raise ValueError(f"target_speed must be finite, got {target_speed}")
         speed_index = np.zeros(shape, np.int64)
         kx, ky, kheading = for_kernel(x), for_kernel(y), for_kernel(heading)
@@ -232,7 +240,7 @@ class TrafficState:
         if "lane" in arrays:
             given = get("lane", 0, np.int64)
             self._check_lanes("lane", given, envs, params)
-            if np.any(given != lane):
+            if (given != lane).any():
                 b, k = np.unravel_index(int(np.flatnonzero(given != lane)[0]), shape)
                 raise ValueError(
                     f"env copy {envs[b]}, vehicle {k}: lane = {given[b, k]} but its position y = {y[b, k]} "
@@ -242,8 +250,11 @@ class TrafficState:
         self._check_lanes("target_lane", target_lane, envs, params)
         if "speed_index" in arrays:
             speed_index = get("speed_index", 0, np.int64)
-        default_timer = ((x + y) * np.pi) % params.LANE_CHANGE_DELAY
-        timer = get("timer", default_timer, np.float64)
+        timer = (
+            get("timer", None, np.float64)
+            if "timer" in arrays
+            else ((x + y) * np.pi) % params.LANE_CHANGE_DELAY
+        )
         active = get("active", True, np.bool_)
         length, width = params.vehicle_length, params.vehicle_width
         pair = _first_overlap(
@@ -268,24 +279,24 @@ class TrafficState:
         f[:, F_TARGET_SPEED, :n] = target_speed
         f[:, F_TIMER, :n] = timer
         f[:, F_DELTA, :n] = get("delta", params.DELTA, np.float64)
-        f[:, F_SIN_BETA, :n] = get("sin_beta", 0.0, np.float64)
-        f[:, F_ACCELERATION, :n] = get("acceleration", 0.0, np.float64)
-        f[:, F_IMPACT_X, :n] = get("impact_x", 0.0, np.float64)
-        f[:, F_IMPACT_Y, :n] = get("impact_y", 0.0, np.float64)
         i[:, I_LANE, :n] = lane
         i[:, I_TARGET_LANE, :n] = target_lane
         i[:, I_SPEED_INDEX, :n] = speed_index
-        b[:, B_CRASHED, :n] = get("crashed", False, np.bool_)
         b[:, B_CONTROLLED, :n] = controlled
-        b[:, B_AUTOPILOT, :n] = get("autopilot", False, np.bool_)
         b[:, B_ACTIVE, :n] = active
-        b[:, B_HAS_IMPACT, :n] = get("has_impact", False, np.bool_)
+        # the fields whose default is zero (False): only where given, as f and b start at zero
+        for key, row in _ZERO_DEFAULT_FLOATS:
+            if key in arrays:
+                f[:, row, :n] = get(key, 0.0, np.float64)
+        for key, row in _ZERO_DEFAULT_BOOLS:
+            if key in arrays:
+                b[:, row, :n] = get(key, False, np.bool_)
         self.f[envs], self.i[envs], self.b[envs] = f, i, b
 
     @staticmethod
     def _check_lanes(name: str, lanes: np.ndarray, envs: np.ndarray, params: TrafficParams) -> None:
         bad = (lanes < 0) | (lanes >= params.lanes_count)
-        if np.any(bad):
+        if bad.any():
             b, k = np.unravel_index(int(np.flatnonzero(bad)[0]), lanes.shape)
             raise ValueError(
                 f"env copy {envs[b]}, vehicle {k}: {name} = {lanes[b, k]} "
