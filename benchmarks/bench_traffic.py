@@ -1,4 +1,4 @@
-"""Benchmark of skylane's traffic engine vs highway-env (issue 3): vehicle-substeps per second, one core.
+"""Benchmark of skylane's traffic engine vs highway-env: vehicle-substeps per second, one core.
 
 python benchmarks/bench_traffic.py [--n-envs 4096] [--slots 10] [--actions random|idle]
 """
