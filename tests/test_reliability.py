@@ -263,7 +263,13 @@ def test_sweeps_killed_at_random_points_lose_nothing_and_run_nothing_twice(tmp_p
     watched = 0
     for attempt in range(20):
         proc = subprocess.Popen([sys.executable, str(script), str(out)])
-        time.sleep(rng.uniform(0.3, 2.0))
+        # the kill point is random within the sweep's working time, counted from when its workers are up: a loaded
+        # machine can take seconds to start Python, import skylane and fork the pool, and a kill before that tests
+        # nothing of the workers
+        up = time.time() + 60
+        while len(_children(proc.pid)) < 3 and proc.poll() is None and time.time() < up:
+            time.sleep(0.05)
+        time.sleep(rng.uniform(0.0, 1.7))
         if rng.random() < 0.5:  # a worker first (its cells in flight are recorded as failed, then retried)
             pids = [int(p) for f in out.glob("cells/*/work/pids") for p in f.read_text().split()]
             live = [p for p in pids if _alive(p)]
