@@ -455,13 +455,10 @@ def save_config(config: SkylaneConfig, path: str | os.PathLike[str]) -> Path:
 
 def with_overrides(config: SkylaneConfig, overrides: Mapping[str, Any]) -> SkylaneConfig:
     """A copy of ``config`` with dotted-path overrides, e.g. ``{"bs.n_bs": 10, "agent.dqn.lr": 1e-3}``, validated
-    (``agent.lr``, the flat layout of before ``[agent.dqn]``, still means ``agent.dqn.lr``)."""
+    (``agent.lr``, the flat layout of before ``[agent.dqn]``, still means ``agent.dqn.lr``: AgentConfig._legacy)."""
     data = config.to_dict()
-    dqn_keys = {f.name for f in dataclasses.fields(DQNConfig)}
     for dotted, value in overrides.items():
         *parents, leaf = dotted.split(".")
-        if parents == ["agent"] and leaf in dqn_keys:
-            parents = ["agent", "dqn"]
         node = data
         for p in parents:
             if not isinstance(node.get(p), dict):

@@ -302,42 +302,15 @@ def link_budget(
     los_u = None if los_u is None else _kernel_array(los_u.reshape(rows))
     shadow_n = None if shadow_n is None else _kernel_array(shadow_n.reshape(rows))
     out = np.empty((len(LinkBudget._fields), *rows))
-    link_budget_rows(params, bs, uav, los_u, shadow_n, out)
+    h_bs, before, after = kernel_scalars(params)
+    _link_budget_kernel()(
+        bs, h_bs, uav, _row_envs(n_env, n_uav), row_coefficients(params, uav[2]), *before,
+        _NO_DRAWS if los_u is None else los_u, _NO_DRAWS if shadow_n is None else shadow_n, *after, *out,
+    )  # fmt: skip
     return LinkBudget(*out.reshape(len(LinkBudget._fields), *shape))
 
 
 _NO_DRAWS = np.empty((0, 0))  # the kernel's "not drawn" (it reads the shape only)
-
-
-def link_budget_rows(
-    params: RadioParams,
-    bs_xy: np.ndarray,
-    uav_rows: np.ndarray,
-    los_u: np.ndarray | None,
-    shadow_n: np.ndarray | None,
-    out: np.ndarray,
-) -> None:
-    """:func:`link_budget` on arrays already in the kernel's layout, unchecked: the env core's per-slot call (for one
-    env copy, link_budget's checks and broadcasting cost as much as the kernel).
-
-    ``bs_xy`` [E, B, 2]; ``uav_rows`` [3, E * U]: x, y and z of the (env, UAV) rows, env-major; the draws [E * U, B],
-    None where ``params`` do not use them; all float64, C-contiguous and writeable. Writes the fields of
-    ``LinkBudget`` into ``out`` [5, E * U, B].
-    """
-    h_bs, before, after = kernel_scalars(params)
-    n_env, n_rows = bs_xy.shape[0], uav_rows.shape[1]
-    _link_budget_kernel()(
-        bs_xy,
-        h_bs,
-        uav_rows,
-        _row_envs(n_env, n_rows // n_env),
-        row_coefficients(params, uav_rows[2]),
-        *before,
-        _NO_DRAWS if los_u is None else los_u,
-        _NO_DRAWS if shadow_n is None else shadow_n,
-        *after,
-        *out,
-    )
 
 
 @functools.cache
