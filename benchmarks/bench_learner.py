@@ -1,5 +1,5 @@
 """Benchmark of skylane's learners: gradient steps per second (batch 32, the paper's network, one thread) for
-BDDQN, BDQN and DDQN, and optionally the wall time of a default training run.
+BDDQN, BDQN and DDQN (the hand-written gradient and the autograd reference), and optionally the wall time of a default training run.
 
 Run ``python benchmarks/bench_learner.py`` (``--quick`` for a smoke run; ``--train N`` also trains BDDQN for N
 episodes of the default scenario on one thread and prints the wall time; the issue's target is 2 000 episodes
@@ -19,12 +19,16 @@ from skylane.bench.learner import measure_learner
 
 
 def run(quick: bool = False) -> dict[str, float]:
-    """Updates per second of each learner."""
+    """Updates per second and the share of the GEMM peak of each learner, the hand-written gradient (skylane's
+    default) and the autograd reference side by side."""
     updates = 100 if quick else 3000
-    return {
-        f"learner_updates_per_s[{algo}]": measure_learner(algo, updates=updates)["learner_updates_per_s"]
-        for algo in ("bddqn", "bdqn", "ddqn")
-    }
+    out = {}
+    for algo in ("bddqn", "bdqn", "ddqn"):
+        figures = measure_learner(algo, updates=updates)
+        for key in ("learner_updates_per_s", "learner_gemm_fraction"):
+            out[f"{key}[{algo}]"] = figures[key]
+            out[f"{key}_autograd[{algo}]"] = figures[f"{key}_autograd"]
+    return out
 
 
 def train_wall_time(episodes: int) -> dict[str, float]:
@@ -46,4 +50,4 @@ if __name__ == "__main__":
     if "--train" in sys.argv:
         results.update(train_wall_time(int(sys.argv[sys.argv.index("--train") + 1])))
     for key, value in results.items():
-        print(f"{key:>34s}: {value:,.1f}")
+        print(f"{key:>42s}: {value:,.3f}")

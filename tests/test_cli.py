@@ -65,11 +65,13 @@ def test_bench_quick_reports_every_figure():
         "learner_updates_per_s",
         "sgemm_gflops",
         "learner_gemm_fraction",
+        "learner_updates_per_s_autograd",
+        "learner_gemm_fraction_autograd",
     ):
         assert figures[key] > 0
     assert (
-        figures["learner_flops_per_update"] == 58_122_240
-    )  # the paper's network at batch 32 (bench.learner)
+        figures["learner_flops_per_update"] == 5 * 11_624_448 - 2 * 32 * 53 * 256
+    )  # the paper's network at batch 32: five forwards' GEMMs less the first layer's input gradient (bench.learner)
     # a difference of two timings: a --quick run only shows it is measured (its sign is noise at 8 episodes)
     assert math.isfinite(figures["oracle_eval_fraction"]) and figures["eval_64_episodes_s"] > 0
 

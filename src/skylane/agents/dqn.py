@@ -27,9 +27,16 @@ from typing import Any
 
 import numpy as np
 import torch
-import torch.nn.functional as F
 
 from skylane.agents.algorithm import Progress
+from skylane.agents.branching import (
+    branch_td_loss,
+    branching_target,
+    dueling_aggregate,
+    gather_branches,
+    masked_argmax,
+)
+from skylane.agents.dqn_gradient import td_loss_and_gradient
 from skylane.agents.exploration import epsilon_greedy, linear_epsilon
 from skylane.agents.networks import BranchingDuelingNet
 from skylane.agents.replay import Batch, ReplayBuffer
@@ -56,75 +63,6 @@ AGENT_STREAM = (
 )
 
 Array = Any  # a numpy array or a torch tensor (ActionLayout's action conversions accept either)
-
-
-def masked_argmax(q: torch.Tensor, mask: torch.Tensor) -> torch.Tensor:
-    """Greedy sub-action along the last axis of ``q`` [..., n] among the entries where ``mask`` is True (ties:
-    lowest index).
-
-    A masked sub-action never wins, however large its value: it is set to -inf before the argmax.
-    """
-    return q.masked_fill(~mask, float("-inf")).argmax(dim=-1)
-
-
-def dueling_aggregate(
-    value: torch.Tensor, advantage: torch.Tensor, mask: torch.Tensor, mode: str = "max"
-) -> torch.Tensor:
-    """Paper Eq. 15 (dueling aggregation of one branch): Q_d(s, a) = V(s) + A_d(s, a) - max_{a'} A_d(s, a').
-
-    ``mode = "mean"`` subtracts the mean advantage instead (the BDQ paper's recommendation). Either baseline
-    runs over the *unmasked* sub-actions only, so an invalid BS's advantage never shifts the valid Q-values.
-    ``advantage`` and ``mask`` [..., n] (e.g. [B, D, width], all branches at once), ``value`` broadcastable
-    to them -> Q [..., n] (masked entries are finite but meaningless).
-    """
-    if mode == "max":
-        baseline = advantage.masked_fill(~mask, float("-inf")).amax(dim=-1, keepdim=True)
-    elif mode == "mean":
-        weight = mask.to(advantage.dtype)
-        baseline = (advantage * weight).sum(dim=-1, keepdim=True) / weight.sum(dim=-1, keepdim=True)
-    else:
-        raise ValueError(f"dueling mode must be 'max' or 'mean', got {mode!r}")
-    return value + advantage - baseline
-
-
-def gather_branches(q: torch.Tensor, actions: torch.Tensor) -> torch.Tensor:
-    """Q_d(s, a_d) of each branch d at its sub-action: ``q`` [B, D, width], ``actions`` [B, D] -> [B, D]."""
-    return q.gather(-1, actions[..., None]).squeeze(-1)
-
-
-def branching_target(
-    rewards: torch.Tensor, terminated: torch.Tensor, next_q: torch.Tensor, gamma: float, split: bool = False
-) -> torch.Tensor:
-    """Paper Eq. 16 (the branching TD target): y = r + gamma (1 - terminated) (1/D) sum_d Q_d^-(s', a*_d).
-
-    ``next_q`` [B, D] holds Q_d^-(s', a*_d), the greedy next sub-action of each branch evaluated by the
-    evaluation net; ``terminated`` [B] is 1 for a collided UAV only: a time-limit truncation still bootstraps.
-    With ``split = False``, ``rewards`` [B] is r_tran + r_comm and every branch regresses on the same y
-    ([B, 1]). With ``split = True`` (the branch_rewards = "split" ablation), ``rewards`` [B, D] holds each
-    branch's own reward and each branch bootstraps from its own next value (the BDQ paper's independent-target
-    variant), since a branch that learns only r_tran estimates a transport return that must not mix with the
-    comm one.
-    """
-    not_done = 1.0 - terminated.to(next_q.dtype)
-    if split:
-        return rewards + gamma * not_done[:, None] * next_q
-    return (rewards + gamma * not_done * next_q.mean(dim=1))[:, None]
-
-
-def branch_td_loss(q_taken: torch.Tensor, target: torch.Tensor, kind: str = "mse") -> torch.Tensor:
-    """Per-branch TD loss averaged over branches: (1/D) sum_d mean_b l(y_b - Q_d(s_b, a_{d,b})).
-
-    ``kind`` "mse" (the paper; l(x) = x^2) or "huber" (l = Huber with delta 1). The mean over branches, not
-    the sum, keeps the loss scale independent of the number of branches (the BDQ paper).
-    """
-    target = target.expand_as(q_taken)
-    if kind == "mse":
-        per_element = F.mse_loss(q_taken, target, reduction="none")
-    elif kind == "huber":
-        per_element = F.smooth_l1_loss(q_taken, target, reduction="none", beta=1.0)
-    else:
-        raise ValueError(f"loss must be 'mse' or 'huber', got {kind!r}")
-    return per_element.mean(dim=0).mean()
 
 
 @dataclass(frozen=True)
@@ -216,6 +154,30 @@ def _adam(params: Any, lr: float) -> torch.optim.Adam:
         return torch.optim.Adam(params, lr=lr)
 
 
+def _adam_step(optimizer: torch.optim.Adam) -> None:
+    """``optimizer.step()`` for a fused Adam over skylane's one flat parameter, by the kernel itself.
+
+    torch.optim's step spends more time in Python (hooks, grouping tensors by device, per-step checks) than the
+    kernel spends on the learner's ~190k parameters; this calls the same kernel with the same state as
+    ``Adam._fused_adam`` does, so the numbers are the same bit for bit (the learner's tests compare it with
+    ``optimizer.step()``). The first step, which creates the state, and any other optimiser go through ``step()``.
+    """
+    group = optimizer.param_groups[0]
+    param = group["params"][0]
+    state = optimizer.state.get(param)
+    kernel = getattr(torch, "_fused_adam_", None)
+    if not state or not group.get("fused") or kernel is None or group["amsgrad"] or group["maximize"]:
+        optimizer.step()
+        return
+    beta1, beta2 = group["betas"]
+    state["step"].add_(1)
+    kernel(
+        [param], [param.grad], [state["exp_avg"]], [state["exp_avg_sq"]], [], [state["step"]],
+        amsgrad=False, lr=group["lr"], beta1=beta1, beta2=beta2, weight_decay=group["weight_decay"],
+        eps=group["eps"], maximize=False, grad_scale=None, found_inf=None,
+    )  # fmt: skip
+
+
 class Learner:
     """One shared Q-network for all UAVs (parameter sharing) and its update rule, for ``agent.algo`` in
     {"bdqn", "bddqn", "ddqn"}.
@@ -231,6 +193,7 @@ class Learner:
         action_dims: tuple[int, int],
         device: str | torch.device = "cpu",
         seed: int = 0,
+        autograd: bool = False,
     ):
         if agent.algo == "ddqn" and agent.dqn.branch_rewards == "split":
             raise ValueError(
@@ -259,6 +222,9 @@ class Learner:
         self.trunk_size = sum(p.numel() for p in self.online.trunk.parameters())
         self.optimizer = _adam([self.flat], agent.dqn.lr)
         self.updates = 0
+        # the reference path (autograd through :meth:`loss`, torch.optim's step) instead of the hand-written gradient
+        # (skylane.agents.dqn_gradient) and the direct Adam kernel: the same numbers, slower; for tests and benchmarks
+        self.autograd = autograd
 
     def q_values(self, net: BranchingDuelingNet, obs: torch.Tensor, masks: torch.Tensor) -> torch.Tensor:
         """Masked dueling Q-values [B, D, width] of every branch (Eq. 15 per branch); ``masks`` from
@@ -306,10 +272,13 @@ class Learner:
 
         Returns the TD loss as a detached 0-d tensor (no host sync per step on a GPU; read it when logging).
         """
-        loss = self.loss(batch)
         grad = self.flat.grad
-        grad.zero_()  # in place: the parameters' .grad are views of this buffer
-        loss.backward()
+        if self.autograd:
+            loss = self.loss(batch)
+            grad.zero_()  # in place: the parameters' .grad are views of this buffer
+            loss.backward()
+        else:
+            loss = td_loss_and_gradient(self, batch)
         # BDQ paper: the gradient entering the trunk from the D + 1 streams is rescaled by 1 / (D + 1).
         # Backpropagation is linear in that upstream gradient, so scaling the trunk's parameter gradients is
         # the same thing.
@@ -317,7 +286,10 @@ class Learner:
         # global-norm clip as torch.nn.utils.clip_grad_norm_ (same coefficient), on the one flat buffer
         norm = torch.linalg.vector_norm(grad)
         grad.mul_(torch.clamp(self.agent.dqn.grad_clip / (norm + 1e-6), max=1.0))
-        self.optimizer.step()
+        if self.autograd:
+            self.optimizer.step()
+        else:
+            _adam_step(self.optimizer)
         self.updates += 1
         if self.target is not None and self.updates % self.agent.dqn.target_update == 0:
             self.target.load_state_dict(self.online.state_dict())

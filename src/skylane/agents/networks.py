@@ -92,6 +92,8 @@ class BranchingDuelingNet(nn.Module):
         stream_in = [int(value_hidden)] * self.n_values + [int(advantage_hidden)] * n_branches
         stream_out = [1] * self.n_values + list(self.branch_sizes)
         self.streams_hidden = Dense(widths[-1], sum(stream_in))
+        # the layers followed by a ReLU, in order (a plain list: the modules stay registered where they are)
+        self.dense_layers: list[Dense] = [*layers[::2], self.streams_hidden]
         self.streams_out = Dense(sum(stream_in), sum(stream_out))
         block = torch.zeros(sum(stream_in), sum(stream_out))
         with torch.no_grad():
@@ -113,11 +115,35 @@ class BranchingDuelingNet(nn.Module):
         sizes = torch.tensor(self.branch_sizes)
         index = starts[:, None] + torch.minimum(torch.arange(width)[None, :], sizes[:, None] - 1)
         self.register_buffer("advantage_index", index, persistent=False)
+        # and back: the position in the flattened padded tensor [D * width] of each advantage column's own entry
+        column = torch.cat([d * width + torch.arange(n) for d, n in enumerate(self.branch_sizes)])
+        self.register_buffer("advantage_column", column, persistent=False)
+
+    def hidden(self, obs: torch.Tensor, inputs: list[torch.Tensor] | None = None) -> torch.Tensor:
+        """The streams' hidden activations [B, sum of stream widths]; each ReLU layer's input is appended to
+        ``inputs`` where given (what a backward needs)."""
+        x = obs
+        for layer in self.dense_layers:
+            if inputs is not None:
+                inputs.append(x)
+            # .forward, not __call__: the module-call machinery (hooks) costs more than a 32-row ReLU
+            x = layer.forward(x).relu_()
+        return x
+
+    def output_weight(self) -> torch.Tensor:
+        """The block-diagonal output layer's weight, off-block entries zeroed."""
+        return self.streams_out.weight * self.block_mask
+
+    def output(self, hidden: torch.Tensor, weight: torch.Tensor | None = None) -> torch.Tensor:
+        """The D + 1 streams' outputs [B, n_values + sum of branch sizes] (the block-diagonal layer); ``weight``: its
+        :meth:`output_weight`, where a caller reuses it."""
+        return torch.addmm(self.streams_out.bias, hidden, self.output_weight() if weight is None else weight)
+
+    def heads(self, out: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """Output columns -> (V [B, 1, 1] shared, or [B, D, 1] per branch; A [B, D, width]): A[:, d, :n_d] is
+        branch d's advantages, the rest padding."""
+        return out[:, : self.n_values, None], out[:, self.advantage_index]
 
     def forward(self, obs: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
-        """``obs`` [B, obs_dim] -> (V [B, 1, 1] shared, or [B, D, 1] per branch; A [B, D, width]): A[:, d, :n_d] is
-        branch d's advantages, the rest padding."""
-        features = self.trunk(obs)
-        hidden = torch.relu(self.streams_hidden(features))
-        out = torch.addmm(self.streams_out.bias, hidden, self.streams_out.weight * self.block_mask)
-        return out[:, : self.n_values, None], out[:, self.advantage_index]
+        """``obs`` [B, obs_dim] -> :meth:`heads` of the output."""
+        return self.heads(self.output(self.hidden(obs)))

@@ -54,10 +54,11 @@ def measure_learner(
     n_rf: int = 5,
     warmup: int = 100,
 ) -> dict[str, Any]:
-    """Full updates (target, loss, backward, clip, Adam) of the paper's network (2 x 256 trunk, 128-unit streams) on
+    """Full updates (target, loss, gradient, clip, Adam) of the paper's network (2 x 256 trunk, 128-unit streams) on
     one CPU thread, batch 32 by default: ``learner_updates_per_s``, the GEMM work of an update, the machine's
     single-thread sgemm peak at the learner's shape (``sgemm_gflops``) and ``learner_gemm_fraction`` = updates/s x
-    FLOPs per update / sgemm FLOP/s.
+    FLOPs per update / sgemm FLOP/s; the same two for the autograd reference path (``..._autograd``: the same
+    numbers, bit for bit, by autograd and torch.optim's step), measured alongside.
 
     ``obs_dim`` defaults to the default scenario's observation size.
     """
@@ -70,30 +71,37 @@ def measure_learner(
     torch.set_num_threads(1)
     torch.set_flush_denormal(True)  # as in training (skylane.agents.training)
     try:
-        learner = Learner(AgentConfig(algo=algo, dqn=DQNConfig(batch_size=batch_size)), obs_dim, (5, n_rf))
+        agent = AgentConfig(algo=algo, dqn=DQNConfig(batch_size=batch_size))
+        learners = {
+            "": Learner(agent, obs_dim, (5, n_rf)),
+            "_autograd": Learner(agent, obs_dim, (5, n_rf), autograd=True),
+        }
         batches = synthetic_batches(16, batch_size, obs_dim, (5, n_rf))
-        for i in range(warmup):
-            learner.update(batches[i % len(batches)])
-        # the learner and the machine's GEMM peak alternate in one run, so that both see the same machine (a shared
-        # or loaded host moves both); each is the best of its rounds
-        rate, peak = 0.0, 0.0
+        for learner in learners.values():
+            for i in range(warmup):
+                learner.update(batches[i % len(batches)])
+        # the two paths and the machine's GEMM peak alternate in one run, so that all see the same machine (a shared
+        # or loaded host moves all of them); each is the best of its rounds
+        rate = dict.fromkeys(learners, 0.0)
+        peak = 0.0
         rounds = 5
         for _ in range(rounds):
-            start = time.perf_counter()
-            for i in range(updates // rounds):
-                learner.update(batches[i % len(batches)])
-            rate = max(rate, (updates // rounds) / (time.perf_counter() - start))
+            for key, learner in learners.items():
+                start = time.perf_counter()
+                for i in range(updates // rounds):
+                    learner.update(batches[i % len(batches)])
+                rate[key] = max(rate[key], (updates // rounds) / (time.perf_counter() - start))
             peak = max(peak, sgemm_flops(batch_size, 256, 256, seconds=0.2))
+        learner = learners[""]
         flops = update_flops(learner.online, batch_size, target=learner.target is not None)
     finally:
         torch.set_flush_denormal(False)
         torch.set_num_threads(threads)
-    return {
-        "learner_updates_per_s": rate,
-        "learner_flops_per_update": flops,
-        "sgemm_gflops": peak / 1e9,
-        "learner_gemm_fraction": rate * flops / peak,
-    }
+    out: dict[str, Any] = {"learner_flops_per_update": flops, "sgemm_gflops": peak / 1e9}
+    for key in learners:
+        out[f"learner_updates_per_s{key}"] = rate[key]
+        out[f"learner_gemm_fraction{key}"] = rate[key] * flops / peak
+    return out
 
 
 def forward_flops(net: torch.nn.Module, batch_size: int) -> float:
@@ -112,10 +120,11 @@ def forward_flops(net: torch.nn.Module, batch_size: int) -> float:
 
 def update_flops(net: torch.nn.Module, batch_size: int, target: bool) -> float:
     """The GEMM work of one update: the online forward of s and of s', the evaluation net's forward of s' (BDDQN,
-    DDQN: the target net; BDQN reuses the online one), and the backward of s (two GEMMs per layer: the input's and the
-    weight's gradient)."""
+    DDQN: the target net; BDQN reuses the online one), and the backward of s: two GEMMs per layer (the input's and the
+    weight's gradient), less the first layer's input gradient, which nothing needs and neither path computes."""
     forward = forward_flops(net, batch_size)
-    return forward * (2 + (1 if target else 0) + 2)
+    first = net.dense_layers[0].weight
+    return forward * (2 + (1 if target else 0) + 2) - 2.0 * batch_size * first.shape[0] * first.shape[1]
 
 
 def sgemm_flops(m: int, k: int, n: int, seconds: float = 0.5) -> float:
