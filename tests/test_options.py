@@ -111,6 +111,35 @@ def test_exit_hysteresis_in_the_env():
     assert kept_low > 0
 
 
+# -------------------------------------------------------------------------------------- observation.sir_trend_db
+def test_sir_trend_replaces_the_constant_quota_entry_and_nothing_else():
+    from skylane.env.observation import CANDIDATE_FEATURES, KINEMATIC_FEATURES
+
+    trend_db = 4.0
+    plain, trend = _cfg(), _cfg(**{"observation.sir_trend_db": trend_db})
+    third = KINEMATIC_FEATURES * plain.observation.vehicles_count + 2 + CANDIDATE_FEATURES * np.arange(5)
+    others = np.setdiff1d(np.arange(AerialHighwayCore(plain, 1).obs_dim), third)
+    seen = 0
+    steps = zip(
+        _fly(plain, make_policy("random", seed=1)), _fly(trend, make_policy("random", seed=1)), strict=True
+    )
+    for (_, _, res_plain), ((_, _, _, sir_before), core, res) in steps:
+        np.testing.assert_array_equal(res.obs[..., others], res_plain.obs[..., others])
+        valid = core.cand != NO
+        assert (res_plain.obs[..., third][valid] == 1.0).all()
+        fresh = core.slot == 0  # an episode that restarted observes no change
+        i = np.maximum(core.cand, 0)
+        change = np.take_along_axis(core.sir_db, i, axis=2) - np.take_along_axis(sir_before, i, axis=2)
+        expected = np.clip(change / trend_db, -1.0, 1.0).astype(np.float32)
+        expected[fresh] = 0.0
+        np.testing.assert_array_equal(res.obs[..., third][valid], expected[valid])
+        seen += int((np.abs(expected[valid]) > 0.01).sum())
+    assert seen > 100  # the trend is not all zeros
+    assert (AerialHighwayCore(trend, 1).obs_low[third] == -1.0).all() and (
+        AerialHighwayCore(plain, 1).obs_low[third] == 0.0
+    ).all()
+
+
 # ------------------------------------------------------------------------------------------ reward.handover_cost
 def test_per_event_cost_changes_the_learners_reward_only():
     plain, event = _cfg(), _cfg(**{"reward.handover_cost": "per_event", "reward.handover_penalty": 0.5})

@@ -273,6 +273,14 @@ class ObservationConfig(_Section):
         40.0, lo=0.0, lo_open=True, doc="velocity mapped to [-1, 1] (highway-env: 2 v_max)"
     )
     sir_range_db: tuple[float, float] = param((-30.0, 30.0), doc="SIR mapped to [-1, 1], dB")
+    sir_trend_db: float = param(
+        0.0,
+        lo=0.0,
+        hi=100.0,
+        option=True,
+        doc="0: each candidate row's third entry is Q_i / Q_max (the paper; 1 with one quota); > 0: it is the "
+        "candidate's SIR change since the previous slot instead, +-this many dB mapped to [-1, 1]",
+    )
 
     def _check(self) -> None:
         if not self.sir_range_db[0] < self.sir_range_db[1]:

@@ -264,10 +264,16 @@ def _observe_envs(envs, flying, f, b, z, cos_h, sin_h, bs_xy, row_coef, los_u, s
 
     xi = np.empty((n, n_uavs))
     _ho_probability(handovers, slot, xi)
-    centre_y, y_scale, x_range, v_range, quota, sir_lo, sir_hi, vehicles_count = view
+    centre_y, y_scale, x_range, v_range, quota, sir_lo, sir_hi, vehicles_count, trend_db = view
+    # the state still holds the previous slot's SIR (observation.sir_trend_db); none before an episode's first slot
+    before = np.full((n, n_uavs, n_bs) if trend_db > 0.0 else (0, 0, 0), np.nan)
+    if trend_db > 0.0:
+        for j in range(n):
+            if slot[j] > 0:
+                before[j] = sir_all[envs[j]]
     obs = np.empty((n, n_uavs, obs_all.shape[2]), dtype=np.float32)
     build_observations(x, y, vx, vy, active, flying, n_uavs, centre_y, y_scale, x_range, v_range, cand, sir, load,
-                       quota, serving, xi, sir_lo, sir_hi, vehicles_count, obs)  # fmt: skip
+                       quota, serving, xi, sir_lo, sir_hi, vehicles_count, trend_db, before, obs)  # fmt: skip
     for j in range(n):
         e = envs[j]
         d3d_all[e], sir_all[e], rate_all[e] = d3d[j], sir[j], rate[j]
@@ -449,7 +455,9 @@ class AerialHighwayCore:
         self.n_vehicles = self.n_uavs + config.uavs.n_background
         self.action_dims = (N_TRANSPORT_ACTIONS, self.n_rf)
         self.obs_dim = observation_size(config.observation.vehicles_count, self.n_rf)
-        self.obs_low, self.obs_high = observation_bounds(config.observation.vehicles_count, self.n_rf)
+        self.obs_low, self.obs_high = observation_bounds(
+            config.observation.vehicles_count, self.n_rf, config.observation.sir_trend_db > 0
+        )
         self.traffic_params = _traffic_params(config)
         self.radio_params = config.radio.radio_params()
         self._fixed_layout = self._initial_layout(config)
@@ -695,7 +703,7 @@ def _observe_statics(config: SkylaneConfig, radio_params: RadioParams) -> tuple[
         (float(assoc.d_th_m), float(assoc.gamma_th_db), float(assoc.exit_hysteresis_db), float(assoc.ho_penalty),
          CANDIDATE_ORDERS.index(assoc.candidate_order)),
         (hw.center_y_m, hw.lanes_count * hw.lane_width_m, ob.x_range_m, ob.v_range, float(assoc.quota),
-         ob.sir_range_db[0], ob.sir_range_db[1], ob.vehicles_count),
+         ob.sir_range_db[0], ob.sir_range_db[1], ob.vehicles_count, float(ob.sir_trend_db)),
     )  # fmt: skip
 
 

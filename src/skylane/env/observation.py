@@ -7,7 +7,10 @@ Layout of one UAV's float32 vector (``obs_dim = 5 V + 5 n_rf + 3``):
   relative to the ego (highway-env's Kinematics observation with ``absolute=False``, minus its saturating absolute
   ego x, highway-env issue #66); absent rows are zeros;
 - communication, n_rf rows of [valid, SIR, Q_i / Q_max, n_i / Q_i, is_serving], in the WR order of the comm action;
-  SIR maps ``sir_range_db`` to [-1, 1]; one quota for every BS, so Q_i / Q_max is 1 for a valid slot;
+  SIR maps ``sir_range_db`` to [-1, 1]; one quota for every BS, so Q_i / Q_max is 1 for a valid slot. With the
+  option ``observation.sir_trend_db`` > 0 that constant entry carries the candidate's SIR change since the previous
+  slot instead (+-sir_trend_db mapped to [-1, 1]; 0 in an episode's first slot), which tells a lasting gain from
+  the antenna pattern's ripple;
 - [feasible BSs / n_rf, xi_k, connected].
 
 A UAV that is not flying (collided, or its episode over) observes zeros.
@@ -27,14 +30,19 @@ def observation_size(vehicles_count: int, n_rf: int) -> int:
     return KINEMATIC_FEATURES * vehicles_count + CANDIDATE_FEATURES * n_rf + TAIL_FEATURES
 
 
-def observation_bounds(vehicles_count: int, n_rf: int) -> tuple[np.ndarray, np.ndarray]:
-    """Finite Box bounds of the vector: kinematics and SIR in [-1, 1], every other feature in [0, 1]."""
+def observation_bounds(
+    vehicles_count: int, n_rf: int, sir_trend: bool = False
+) -> tuple[np.ndarray, np.ndarray]:
+    """Finite Box bounds of the vector: kinematics, SIR (and the SIR trend, where observed) in [-1, 1], every other
+    feature in [0, 1]."""
     n = observation_size(vehicles_count, n_rf)
     low = np.zeros(n, dtype=np.float32)
     high = np.ones(n, dtype=np.float32)
     kin = KINEMATIC_FEATURES * vehicles_count
     low[:kin] = -1.0
     low[kin + 1 : kin + CANDIDATE_FEATURES * n_rf : CANDIDATE_FEATURES] = -1.0
+    if sir_trend:
+        low[kin + 2 : kin + CANDIDATE_FEATURES * n_rf : CANDIDATE_FEATURES] = -1.0
     return low, high
 
 
@@ -46,9 +54,11 @@ def _clip1(v):
 @nb.njit(cache=True)
 def build_observations(
     x, y, vx, vy, active, flying, n_uavs, centre_y, y_scale, x_range, v_range,
-    cand, sir_db, load, quota, serving, xi, sir_lo, sir_hi, vehicles_count, out,
+    cand, sir_db, load, quota, serving, xi, sir_lo, sir_hi, vehicles_count, trend_db, sir_before, out,
 ):  # fmt: skip
-    """Fill ``out`` [E, U, obs_dim] (see the module docstring). x..active cover all vehicles [E, n_vehicles]."""
+    """Fill ``out`` [E, U, obs_dim] (see the module docstring). x..active cover all vehicles [E, n_vehicles].
+    ``trend_db`` > 0: the SIR trend against ``sir_before`` [E, U, B] (the previous slot's SIR; NaN in an episode's
+    first slot, which observes no change)."""
     n_envs, n_veh = x.shape
     n_rf = cand.shape[2]
     kin = KINEMATIC_FEATURES * vehicles_count
@@ -87,7 +97,11 @@ def build_observations(
                 b = kin + CANDIDATE_FEATURES * s
                 o[b] = 1.0
                 o[b + 1] = _clip1(2.0 * (sir_db[e, k, i] - sir_lo) / (sir_hi - sir_lo) - 1.0)
-                o[b + 2] = 1.0
+                if trend_db > 0.0:
+                    change = sir_db[e, k, i] - sir_before[e, k, i]
+                    o[b + 2] = 0.0 if np.isnan(change) else _clip1(change / trend_db)
+                else:
+                    o[b + 2] = 1.0
                 o[b + 3] = min(1.0, load[e, i] / quota)
                 o[b + 4] = 1.0 if serving[e, k] == i else 0.0
             t = kin + CANDIDATE_FEATURES * n_rf
