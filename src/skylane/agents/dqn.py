@@ -1,9 +1,10 @@
 """The DQN family: BDQN, BDDQN and DDQN (docs/MODEL.md section 7; the paper's Eqs. 15-16, Algorithm 1).
 
-Read top to bottom: the masked building blocks (argmax, dueling aggregation, per-branch gather), the target of
-Eq. 16 and the per-branch loss, the action layout, then :class:`Learner`, whose :meth:`Learner.update` is
-target -> loss -> step on one screen, and :class:`DQN`, the algorithm the training loop drives
-(skylane.agents.algorithm: epsilon-greedy ``act``, replay ``observe``, ``update``), with its greedy policy.
+Read top to bottom: the action layout, then :class:`Learner`, whose :meth:`Learner.update` is target -> loss -> step
+on one screen, and :class:`DQN`, the algorithm the training loop drives (skylane.agents.algorithm: epsilon-greedy
+``act``, replay ``observe``, ``update``), with its greedy policy. The masked building blocks (argmax, dueling
+aggregation, per-branch gather, the target of Eq. 16, the per-branch loss) live in skylane.agents.branching and the
+loss's gradient, written out by hand and equal to autograd's bit for bit, in skylane.agents.dqn_gradient.
 
 The three algorithms differ in two switches only:
 
@@ -267,8 +268,8 @@ class Learner:
         return branch_td_loss(q_taken, target, self.agent.dqn.loss)
 
     def update(self, batch: Batch) -> torch.Tensor:
-        """One gradient step: backward, trunk gradient / (D + 1) (BDQ paper), grad-norm clip, Adam; a hard target
-        copy every ``agent.dqn.target_update`` steps.
+        """One gradient step: the loss's gradient (by hand, or by autograd for the reference learner), trunk gradient /
+        (D + 1) (BDQ paper), grad-norm clip, Adam; a hard target copy every ``agent.dqn.target_update`` steps.
 
         Returns the TD loss as a detached 0-d tensor (no host sync per step on a GPU; read it when logging).
         """
