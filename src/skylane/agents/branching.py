@@ -11,7 +11,14 @@ from __future__ import annotations
 import torch
 import torch.nn.functional as F
 
-__all__ = ["branch_td_loss", "branching_target", "dueling_aggregate", "gather_branches", "masked_argmax"]
+__all__ = [
+    "branch_rewards",
+    "branch_td_loss",
+    "branching_target",
+    "dueling_aggregate",
+    "gather_branches",
+    "masked_argmax",
+]
 
 
 def masked_argmax(q: torch.Tensor, mask: torch.Tensor) -> torch.Tensor:
@@ -46,6 +53,12 @@ def dueling_aggregate(
 def gather_branches(q: torch.Tensor, actions: torch.Tensor) -> torch.Tensor:
     """Q_d(s, a_d) of each branch d at its sub-action: ``q`` [B, D, width], ``actions`` [B, D] -> [B, D]."""
     return q.gather(-1, actions[..., None]).squeeze(-1)
+
+
+def branch_rewards(r_tran: torch.Tensor, r_comm: torch.Tensor, split: bool) -> torch.Tensor:
+    """The reward each branch learns from: r_tran + r_comm [B] for all (Eq. 16), or, with ``split``
+    (branch_rewards = "split"), [B, 2]: the transport branch r_tran, the comm branch r_comm."""
+    return torch.stack([r_tran, r_comm], dim=1) if split else r_tran + r_comm
 
 
 def branching_target(

@@ -31,6 +31,7 @@ import torch
 
 from skylane.agents.algorithm import Progress
 from skylane.agents.branching import (
+    branch_rewards,
     branch_td_loss,
     branching_target,
     dueling_aggregate,
@@ -251,9 +252,7 @@ class Learner:
             )
             next_q = gather_branches(evaluator, next_actions)
             split = self.agent.dqn.branch_rewards == "split"
-            rewards = (
-                torch.stack([batch.r_tran, batch.r_comm], dim=1) if split else batch.r_tran + batch.r_comm
-            )
+            rewards = branch_rewards(batch.r_tran, batch.r_comm, split)
             return branching_target(rewards, batch.terminated, next_q, self.agent.dqn.gamma, split)
 
     def loss(self, batch: Batch) -> torch.Tensor:

@@ -9,8 +9,8 @@ the very functions :class:`skylane.agents.dqn.Learner` uses (the forward is shar
 gradient straight into the learner's flat gradient buffer.
 
 "Bit for bit" is kept by replaying autograd's own arithmetic: each backward formula below is the one PyTorch's
-derivative of that operation evaluates, in the same order (``tests/test_agents_learner.py`` holds the two paths
-equal, parameters and optimiser state, over hundreds of updates of every learner and option). Where a gradient
+derivative of that operation evaluates, in the same order (``tests/test_agents_gradient.py`` holds the two paths
+equal, losses, parameters, optimiser state and target nets, over 60 updates of every learner and head option). Where a gradient
 entry is a sum of one non-zero term and zeros, the order of the zeros cannot matter, which is what lets the sparse
 head gradient be assembled directly.
 """
@@ -24,6 +24,7 @@ import numpy as np
 import torch
 
 from skylane.agents.branching import (
+    branch_rewards,
     branch_td_loss,
     branching_target,
     dueling_aggregate,
@@ -107,35 +108,46 @@ def _branch_mask(mask: np.ndarray, b: int, n_tran: int, n_comm: int, joint: bool
     out[:] = False
     for t in range(n_tran):
         tran = mask[b, t] or not any_tran
+        if not joint:
+            out[0, t] = tran
         for c in range(n_comm):
             comm = mask[b, n_tran + c] or not any_comm
             if joint:
                 out[0, t * n_comm + c] = tran and comm
-            elif t == 0:
+            else:
                 out[1, c] = comm
-        if not joint:
-            out[0, t] = tran
 
 
 @nb.njit(cache=True)
-def _dueling_max(
-    out: np.ndarray, b: int, d: int, n_values: int, index: np.ndarray, valid: np.ndarray
-) -> tuple:
-    """Eq. 15 with the max baseline for row ``b``, branch ``d``: (V, the baseline max over the valid A, the greedy
-    sub-action: the lowest index of the largest Q among the valid ones)."""
-    value = out[b, d if n_values > 1 else 0]
+def _max_baseline(out: np.ndarray, b: int, d: int, index: np.ndarray, valid: np.ndarray) -> np.float32:
+    """Eq. 15's max baseline of row ``b``, branch ``d``: the largest valid advantage."""
     base = np.float32(-np.inf)
     for w in range(index.shape[1]):
         if valid[d, w] and out[b, index[d, w]] > base:
             base = out[b, index[d, w]]
+    return base
+
+
+@nb.njit(cache=True)
+def _q(
+    out: np.ndarray, b: int, d: int, w: int, n_values: int, index: np.ndarray, base: np.float32
+) -> np.float32:
+    """Eq. 15, Q_d(s, w) = (V + A_d(w)) - baseline, in torch's order."""
+    return (out[b, d if n_values > 1 else 0] + out[b, index[d, w]]) - base
+
+
+@nb.njit(cache=True)
+def _greedy(out: np.ndarray, b: int, d: int, n_values: int, index: np.ndarray, valid: np.ndarray) -> int:
+    """The greedy sub-action of row ``b``, branch ``d``: the lowest index of the largest Q among the valid ones."""
+    base = _max_baseline(out, b, d, index, valid)
     best = -1
     best_q = np.float32(-np.inf)
     for w in range(index.shape[1]):
         if valid[d, w]:
-            q = (value + out[b, index[d, w]]) - base
+            q = _q(out, b, d, w, n_values, index, base)
             if best < 0 or q > best_q:
                 best, best_q = w, q
-    return value, base, best
+    return best
 
 
 @nb.njit(cache=True)
@@ -164,8 +176,9 @@ def _head_max(
     """The CPU kernel of the max-dueling head, forward and backward, row by row: Eq. 15 on the online net's s and s'
     outputs and the evaluation net's s' (``eval_out``; BDQN passes ``next_out``), Eq. 16's target, the loss gradient
     and d loss / d output (as :func:`_loss_gradient` and :func:`_head_gradient`), in float32 with torch's operation
-    order, so that every number is the torch path's. Writes ``d_out`` [B, n_out], ``q_taken`` and ``target`` [B, D]
-    (for the loss value)."""
+    order, so that every number is the torch path's. ``actions``: the branch sub-actions [B, D]
+    (``ActionLayout.to_branches``). Writes ``d_out`` [B, n_out], ``q_taken`` and ``target`` [B, D] (for the loss
+    value)."""
     n = out.shape[0]
     n_branches, width = index.shape
     valid = np.zeros((n_branches, width), np.bool_)
@@ -177,9 +190,8 @@ def _head_max(
         _branch_mask(next_mask, b, n_tran, n_comm, joint, valid)
         next_sum = np.float32(0.0)
         for d in range(n_branches):
-            _, _, a_next = _dueling_max(next_out, b, d, n_values, index, valid)
-            value, base, _ = _dueling_max(eval_out, b, d, n_values, index, valid)
-            next_q = (value + eval_out[b, index[d, a_next]]) - base
+            a_next = _greedy(next_out, b, d, n_values, index, valid)
+            next_q = _q(eval_out, b, d, a_next, n_values, index, _max_baseline(eval_out, b, d, index, valid))
             if split:
                 reward = r_tran[b] if d == 0 else r_comm[b]
                 target[b, d] = reward + (gamma * not_done) * next_q
@@ -189,9 +201,9 @@ def _head_max(
             target[b, :] = y
         _branch_mask(mask, b, n_tran, n_comm, joint, valid)
         for d in range(n_branches):
-            value, base, _ = _dueling_max(out, b, d, n_values, index, valid)
-            a = actions[b, 0] * n_comm + actions[b, 1] if joint else actions[b, d]
-            q_taken[b, d] = (value + out[b, index[d, a]]) - base
+            base = _max_baseline(out, b, d, index, valid)
+            a = actions[b, d]
+            q_taken[b, d] = _q(out, b, d, a, n_values, index, base)
             error = q_taken[b, d] - target[b, d]
             if huber:
                 g[d] = min(max(error, np.float32(-1.0)), np.float32(1.0)) * scale
@@ -235,7 +247,7 @@ def _head_torch(
     q = dueling_aggregate(value, advantage, masks, dqn.dueling)
     next_actions = masked_argmax(q[n : 2 * n], masks[n : 2 * n])
     split = dqn.branch_rewards == "split"
-    rewards = torch.stack([batch.r_tran, batch.r_comm], dim=1) if split else batch.r_tran + batch.r_comm
+    rewards = branch_rewards(batch.r_tran, batch.r_comm, split)
     next_q = gather_branches(q[(len(rows) - 1) * n :], next_actions)
     target = branching_target(rewards, batch.terminated, next_q, dqn.gamma, split)
     actions = learner.layout.to_branches(batch.actions)
@@ -258,7 +270,7 @@ def _head_cpu(
     target = torch.empty_like(q_taken)
     _head_max(
         out.numpy(), next_out.numpy(), (next_out if eval_out is None else eval_out).numpy(),
-        batch.mask.numpy(), batch.next_mask.numpy(), batch.actions.numpy(), batch.r_tran.numpy(),
+        batch.mask.numpy(), batch.next_mask.numpy(), layout.to_branches(batch.actions).numpy(), batch.r_tran.numpy(),
         batch.r_comm.numpy(), batch.terminated.numpy(), np.float32(dqn.gamma), layout.action_dims[0],
         layout.action_dims[1], layout.joint, net.n_values, net.advantage_index.numpy(),
         dqn.branch_rewards == "split", dqn.loss == "huber", d_out.numpy(), q_taken.numpy(), target.numpy(),
