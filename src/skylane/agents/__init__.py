@@ -5,7 +5,8 @@ checkpoints and evaluation.
   ``state_dict``, ``policy``); :mod:`.dqn` is the DQN family, read top to bottom;
 
 - :func:`train` trains ``config.agent.algo`` on the batched env core and writes metrics, TensorBoard logs, the
-  resolved config and resumable checkpoints;
+  resolved config and resumable checkpoints; :func:`train_population` trains several such runs in lockstep in one
+  process (:mod:`.population`);
 - :func:`load_policy` gives a checkpoint's greedy policy, :func:`save_policy` writes it alone (weights only);
 - :func:`evaluate` runs any policy (learned or skylane.baselines) on evaluation episodes never used in
   training.
@@ -30,6 +31,7 @@ _EXPORTS = {
     "TrainingRun": "skylane.agents.training",
     "TrainResult": "skylane.agents.training",
     "train": "skylane.agents.training",
+    "train_population": "skylane.agents.population",
 }
 
 
@@ -56,4 +58,5 @@ __all__ = [
     "make_algorithm",
     "save_policy",
     "train",
+    "train_population",
 ]

@@ -23,6 +23,7 @@ Adam operation each).
 from __future__ import annotations
 
 import copy
+from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any
 
@@ -408,8 +409,16 @@ class DQN:
     def architecture(self) -> dict[str, Any]:
         return architecture(self.agent, self.learner.online.obs_dim, self.layout.action_dims)
 
-    def act(self, obs: np.ndarray, mask: np.ndarray, progress: Progress) -> np.ndarray:
-        """Epsilon-greedy env actions [E, U, 2] (one coin per branch per UAV), epsilon on the linear schedule."""
+    def act(
+        self,
+        obs: np.ndarray,
+        mask: np.ndarray,
+        progress: Progress,
+        greedy: Callable[[torch.Tensor, torch.Tensor], torch.Tensor] | None = None,
+    ) -> np.ndarray:
+        """Epsilon-greedy env actions [E, U, 2] (one coin per branch per UAV), epsilon on the linear schedule.
+        ``greedy(obs, branch_masks)``: the greedy sub-actions, where not the learner's own (a population's stacked
+        forward, skylane.agents.population); called only while epsilon < 1."""
         agent = self.agent
         self.epsilon = epsilon = linear_epsilon(
             progress.step, progress.horizon, agent.dqn.eps_start, agent.dqn.eps_end, agent.dqn.eps_fraction
@@ -418,7 +427,7 @@ class DQN:
         masks = self.layout.branch_masks(torch.from_numpy(mask.reshape(n_envs * n_uavs, -1)))
         if epsilon < 1.0:
             obs_t = torch.from_numpy(obs.reshape(n_envs * n_uavs, -1)).to(self.device)
-            greedy = self.learner.greedy(obs_t, masks.to(self.device)).cpu().numpy()
+            greedy = (greedy or self.learner.greedy)(obs_t, masks.to(self.device)).cpu().numpy()
         else:  # every branch explores anyway; the coins below are drawn all the same
             greedy = np.zeros(masks.shape[:2], dtype=np.int64)
         branch_actions = epsilon_greedy(greedy, masks.numpy(), epsilon, self.rng)

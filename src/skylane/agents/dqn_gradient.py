@@ -58,12 +58,15 @@ def _dense_backward(
         weight = layer.weight
 
 
-def _loss_gradient(q_taken: torch.Tensor, target: torch.Tensor, kind: str) -> torch.Tensor:
+def _loss_gradient(
+    q_taken: torch.Tensor, target: torch.Tensor, kind: str, batch_size: int | None = None
+) -> torch.Tensor:
     """d loss / d Q_d(s_b, a_{d,b}) [B, D] of ``branch_td_loss`` (mean over branches of the batch mean): the two
-    means' backward (1/D, then /B) and MSE's 2 (q - y) g or Huber's (delta 1) clamp(q - y, -1, 1) g."""
-    n, d = q_taken.shape
+    means' backward (1/D, then /B) and MSE's 2 (q - y) g or Huber's (delta 1) clamp(q - y, -1, 1) g. ``batch_size``:
+    B, where the rows are several batches' (a population's stacked heads; default: all rows are one batch)."""
+    rows, d = q_taken.shape
     scale = torch.full((d,), 1.0, dtype=q_taken.dtype, device=q_taken.device) / d
-    scale = scale.expand(n, d) / n
+    scale = scale.expand(rows, d) / (rows if batch_size is None else batch_size)
     error = q_taken - target.expand_as(q_taken)
     if kind == "mse":
         return error * 2.0 * scale
@@ -234,10 +237,16 @@ Heads = tuple[
 
 
 def _head_torch(
-    learner: Learner, batch: Batch, out: torch.Tensor, next_out: torch.Tensor, eval_out: torch.Tensor | None
+    learner: Learner,
+    batch: Batch,
+    out: torch.Tensor,
+    next_out: torch.Tensor,
+    eval_out: torch.Tensor | None,
+    batch_size: int | None = None,
 ) -> Heads:
     """The heads' forward and backward with torch operations (any device, either dueling baseline): the online
-    net's rows for s and s' and the evaluation net's for s' run stacked, which cannot change an elementwise result."""
+    net's rows for s and s' and the evaluation net's for s' run stacked, which cannot change an elementwise result.
+    ``batch_size``: the rows of one minibatch where ``batch`` holds several members' (skylane.agents.population)."""
     dqn = learner.agent.dqn
     net = learner.online
     n = out.shape[0]
@@ -252,7 +261,7 @@ def _head_torch(
     target = branching_target(rewards, batch.terminated, next_q, dqn.gamma, split)
     actions = learner.layout.to_branches(batch.actions)
     q_taken = gather_branches(q[:n], actions)
-    g = _loss_gradient(q_taken, target, dqn.loss)
+    g = _loss_gradient(q_taken, target, dqn.loss, batch_size)
     return _head_gradient(net, advantage[:n], masks[:n], actions, g, dqn.dueling), q_taken, target
 
 

@@ -128,19 +128,27 @@ class TrainingRun:
     def step(self) -> tuple[list[dict[str, Any]], list[torch.Tensor]]:
         """One env step plus the gradient steps it pays for -> (rows of the episodes that ended, TD
         losses)."""
-        actions = self.algorithm.act(self.obs, self.mask, self.progress())
+        ended = self.env_step(self.algorithm.act(self.obs, self.mask, self.progress()))
+        losses = self.algorithm.update()
+        return self.episode_rows(ended), losses
+
+    def env_step(self, actions: np.ndarray) -> list[dict[str, Any]]:
+        """Step the core with ``actions`` and let the algorithm observe it -> the metrics of the episodes that
+        ended (a population, skylane.agents.population, makes the gradient steps itself)."""
         res = self.core.step(actions)
         self.algorithm.observe(self.obs, self.mask, actions, res)
         self.obs, self.mask = res.obs, res.mask
         self.global_step += self.obs.shape[0]
-        losses = self.algorithm.update()
+        return res.episodes
 
+    def episode_rows(self, ended: list[dict[str, Any]]) -> list[dict[str, Any]]:
+        """metrics.csv's rows of the episodes that ended (counted here)."""
         rows = []
         fields = self.algorithm.log_fields()
-        for metrics in res.episodes:
+        for metrics in ended:
             self.episodes += 1
             rows.append({"episode": self.episodes, "global_step": self.global_step, **fields, **metrics})
-        return rows, losses
+        return rows
 
     def state_dict(self) -> dict[str, Any]:
         """The whole run as weights_only-safe data (see skylane.agents.checkpoint)."""
@@ -192,6 +200,7 @@ class TrainResult:
     updates: int  # gradient steps in total
     wall_s: float  # wall time of this call
     steps_per_s: float  # env-copy slots per second in this call
+    stacked: bool = False  # trained in a population's stacked update (skylane.agents.population)
 
 
 class _MetricsCsv:
@@ -278,14 +287,33 @@ def train(
     time-sliced run); the schedule still follows ``episodes``. ``core_factory(config, n_envs)`` replaces the
     env core (tests).
     """
+    _check_schedule(episodes, checkpoint_every)
+    start = time.perf_counter()
+    paths = _run_paths(out_dir, resume)
+    device = resolve_device(config.agent.device)
+
+    with _cpu_settings():
+        run = _start_run(config, episodes, device, core_factory, paths, resume)
+        first_step, first_episode = run.global_step, run.episodes
+        target = episodes if stop_after is None else min(episodes, stop_after)
+        if run.episodes < target:
+            _loop(run, target, episodes, paths, checkpoint_every, progress, tensorboard)
+    return _result(run, paths, time.perf_counter() - start, first_step, first_episode)
+
+
+def _check_schedule(episodes: int, checkpoint_every: int) -> None:
     if episodes < 1:
         raise ValueError(f"episodes = {episodes} is invalid: allowed >= 1")
     if checkpoint_every < 1:
         raise ValueError(f"checkpoint_every = {checkpoint_every} is invalid: allowed >= 1")
+
+
+def _run_paths(out_dir: str | Path, resume: bool) -> dict[str, Path]:
+    """A run's output files in ``out_dir`` (created); without ``resume`` a run already there is an error. Leftovers
+    of a write killed part-way are removed."""
     out_dir = Path(out_dir)
     paths = {name: out_dir / name for name in (CHECKPOINT_FILE, METRICS_FILE, CONFIG_FILE, TENSORBOARD_DIR)}
-    ckpt_path, csv_path = paths[CHECKPOINT_FILE], paths[METRICS_FILE]
-    if not resume and (ckpt_path.exists() or csv_path.exists()):
+    if not resume and (paths[CHECKPOINT_FILE].exists() or paths[METRICS_FILE].exists()):
         raise FileExistsError(
             f"{out_dir} already holds a training run: resume it (--resume) or choose another --out"
         )
@@ -294,24 +322,32 @@ def train(
         # a write killed part-way (SIGKILL, power loss) leaves its temporary file (skylane.config.atomic_write)
         for stale in out_dir.glob(f".{name}.*.tmp"):
             stale.unlink(missing_ok=True)
-    start = time.perf_counter()
-    device = resolve_device(config.agent.device)
+    return paths
 
-    with _cpu_settings():
-        run = TrainingRun(config, episodes, device, core_factory)
-        if resume and ckpt_path.exists():
-            run.load_state_dict(load_checkpoint(ckpt_path, map_location=device))
-        save_config(config, paths[CONFIG_FILE])
-        first_step, first_episode = run.global_step, run.episodes
-        target = episodes if stop_after is None else min(episodes, stop_after)
-        if run.episodes < target:
-            _loop(run, target, episodes, paths, checkpoint_every, progress, tensorboard)
 
-    wall = time.perf_counter() - start
+def _start_run(
+    config: SkylaneConfig,
+    episodes: int,
+    device: torch.device,
+    core_factory: CoreFactory | None,
+    paths: dict[str, Path],
+    resume: bool,
+) -> TrainingRun:
+    """The run, restored from its checkpoint where ``resume`` finds one; its resolved config written."""
+    run = TrainingRun(config, episodes, device, core_factory)
+    if resume and paths[CHECKPOINT_FILE].exists():
+        run.load_state_dict(load_checkpoint(paths[CHECKPOINT_FILE], map_location=device))
+    save_config(config, paths[CONFIG_FILE])
+    return run
+
+
+def _result(
+    run: TrainingRun, paths: dict[str, Path], wall: float, first_step: int, first_episode: int
+) -> TrainResult:
     return TrainResult(
-        out_dir=out_dir,
-        metrics_csv=csv_path,
-        checkpoint=ckpt_path,
+        out_dir=paths[CHECKPOINT_FILE].parent,
+        metrics_csv=paths[METRICS_FILE],
+        checkpoint=paths[CHECKPOINT_FILE],
         config_path=paths[CONFIG_FILE],
         tensorboard_dir=paths[TENSORBOARD_DIR],
         episodes=run.episodes,
@@ -358,6 +394,112 @@ class _ProgressBar:
             self.progress.stop()
 
 
+class _RunLog:
+    """One run's outputs while it trains: metrics.csv, TensorBoard (CleanRL's tags), the losses' points and a
+    checkpoint every ``checkpoint_every`` episodes. ``state`` gives what a checkpoint holds (default
+    ``run.state_dict``)."""
+
+    def __init__(
+        self,
+        run: TrainingRun,
+        paths: dict[str, Path],
+        checkpoint_every: int,
+        tensorboard: bool,
+        state: Callable[[], dict[str, Any]] | None = None,
+    ):
+        self.run = run
+        self.paths = paths
+        self.checkpoint_every = checkpoint_every
+        self.state = state or run.state_dict
+        self.writer = None
+        if tensorboard:
+            from torch.utils.tensorboard import SummaryWriter
+
+            # purge_step drops the TensorBoard points an interrupted earlier call logged after its checkpoint,
+            # which this call logs again; TensorBoard drops steps >= purge_step, and the checkpoint's own step was
+            # logged before it was saved, so the purge starts one step later
+            self.writer = SummaryWriter(
+                str(paths[TENSORBOARD_DIR]), purge_step=run.global_step + 1 if run.global_step else None
+            )
+            if not run.global_step:  # the resolved config, once per run, as TOML (the run's own config.toml)
+                self.writer.add_text("config", "```toml\n" + paths[CONFIG_FILE].read_text() + "```", 0)
+        self.table = _MetricsCsv(paths[METRICS_FILE], run.episodes)
+        self.recent: deque[dict[str, Any]] = deque(maxlen=RECENT_EPISODES)
+        self.pending: list[torch.Tensor] = []
+        self.saved_at = run.episodes
+        self.start, self.first_step = time.perf_counter(), run.global_step
+        self.fields = list(run.algorithm.log_fields())  # the algorithm's own metrics.csv columns
+
+    def log_losses(self) -> None:
+        if self.writer is not None and self.pending:
+            self.writer.add_scalar(
+                "losses/td_loss", torch.stack(self.pending).mean().item(), self.run.global_step
+            )
+        self.pending.clear()
+
+    def checkpoint(self) -> None:
+        self.log_losses()
+        self.table.flush()
+        if self.writer is not None:
+            self.writer.flush()
+        save_checkpoint(self.state(), self.paths[CHECKPOINT_FILE])
+        self.saved_at = self.run.episodes
+
+    def record(self, rows: list[dict[str, Any]], losses: list[torch.Tensor]) -> None:
+        """One step's ended episodes and TD losses; a checkpoint when the episode count crosses a multiple of
+        ``checkpoint_every``."""
+        self.pending += losses
+        if len(self.pending) >= LOSS_LOG_EVERY:
+            self.log_losses()
+        if not rows:
+            return
+        writer = self.writer
+        sps = self.steps_per_s()
+        for row in rows:
+            self.table.write(row)
+            self.recent.append(row)
+            if writer is not None:
+                step = row["global_step"]
+                # CleanRL's tags, so its dashboards and scripts read a skylane run as they read their own
+                writer.add_scalar(
+                    "charts/episodic_return", row["transport_return"] + row["comm_return"], step
+                )
+                writer.add_scalar("charts/episodic_length", row["length"], step)
+                writer.add_scalar("charts/transport_return", row["transport_return"], step)
+                writer.add_scalar("charts/comm_return", row["comm_return"], step)
+                writer.add_scalar("charts/ho_rate", row["ho_rate"], step)
+                writer.add_scalar("charts/collision_rate", row["collision_rate"], step)
+                for name in self.fields:  # the algorithm's own columns (DQN: charts/epsilon)
+                    writer.add_scalar(f"charts/{name}", row[name], step)
+                writer.add_scalar("charts/SPS", sps, step)
+        if self.run.episodes // self.checkpoint_every > self.saved_at // self.checkpoint_every:
+            self.checkpoint()
+
+    def steps_per_s(self) -> float:
+        return (self.run.global_step - self.first_step) / max(time.perf_counter() - self.start, 1e-9)
+
+    def stats(self) -> str:
+        """The progress bar's text: means over the latest episodes."""
+        recent = self.recent
+        return (
+            f"tran {np.mean([r['transport_return'] for r in recent]):.2f}  "
+            f"comm {np.mean([r['comm_return'] for r in recent]):.2f}  "
+            f"ho {np.mean([r['ho_rate'] for r in recent]):.3f}  "
+            + "".join(f"{name} {recent[-1][name]:.2f}  " for name in self.fields)
+            + f"{self.steps_per_s():.0f} sps"
+        )
+
+    def finish(self) -> None:
+        """The last checkpoint, unless the latest episode is already in one."""
+        if self.saved_at != self.run.episodes:
+            self.checkpoint()
+
+    def close(self) -> None:
+        self.table.close()
+        if self.writer is not None:
+            self.writer.close()
+
+
 def _loop(
     run: TrainingRun,
     target: int,
@@ -369,79 +511,15 @@ def _loop(
 ) -> None:
     """Step ``run`` until ``target`` episodes, logging every episode and checkpointing every
     ``checkpoint_every``."""
-    writer = None
-    if tensorboard:
-        from torch.utils.tensorboard import SummaryWriter
-
-        # purge_step drops the TensorBoard points an interrupted earlier call logged after its checkpoint, which
-        # this call logs again; TensorBoard drops steps >= purge_step, and the checkpoint's own step was logged
-        # before it was saved, so the purge starts one step later
-        writer = SummaryWriter(
-            str(paths[TENSORBOARD_DIR]), purge_step=run.global_step + 1 if run.global_step else None
-        )
-        if not run.global_step:  # the resolved config, once per run, as TOML (the run's own config.toml)
-            writer.add_text("config", "```toml\n" + paths[CONFIG_FILE].read_text() + "```", 0)
-    table = _MetricsCsv(paths[METRICS_FILE], run.episodes)
-    recent: deque[dict[str, Any]] = deque(maxlen=RECENT_EPISODES)
-    pending: list[torch.Tensor] = []
-    saved_at = run.episodes
-    start, first_step = time.perf_counter(), run.global_step
+    log = _RunLog(run, paths, checkpoint_every, tensorboard)
     bar = _ProgressBar(run.config.agent.algo, episodes, run.episodes, enabled=progress)
-    fields = list(run.algorithm.log_fields())  # the algorithm's own metrics.csv columns
-
-    def log_losses() -> None:
-        if writer is not None and pending:
-            writer.add_scalar("losses/td_loss", torch.stack(pending).mean().item(), run.global_step)
-        pending.clear()
-
-    def checkpoint() -> None:
-        log_losses()
-        table.flush()
-        if writer is not None:
-            writer.flush()
-        save_checkpoint(run.state_dict(), paths[CHECKPOINT_FILE])
-
     try:
         while run.episodes < target:
             rows, losses = run.step()
-            pending += losses
-            if len(pending) >= LOSS_LOG_EVERY:
-                log_losses()
-            if not rows:
-                continue
-            sps = (run.global_step - first_step) / max(time.perf_counter() - start, 1e-9)
-            for row in rows:
-                table.write(row)
-                recent.append(row)
-                if writer is not None:
-                    step = row["global_step"]
-                    # CleanRL's tags, so its dashboards and scripts read a skylane run as they read their own
-                    writer.add_scalar(
-                        "charts/episodic_return", row["transport_return"] + row["comm_return"], step
-                    )
-                    writer.add_scalar("charts/episodic_length", row["length"], step)
-                    writer.add_scalar("charts/transport_return", row["transport_return"], step)
-                    writer.add_scalar("charts/comm_return", row["comm_return"], step)
-                    writer.add_scalar("charts/ho_rate", row["ho_rate"], step)
-                    writer.add_scalar("charts/collision_rate", row["collision_rate"], step)
-                    for name in fields:  # the algorithm's own columns (DQN: charts/epsilon)
-                        writer.add_scalar(f"charts/{name}", row[name], step)
-                    writer.add_scalar("charts/SPS", sps, step)
-            bar.update(
-                len(rows),
-                f"tran {np.mean([r['transport_return'] for r in recent]):.2f}  "
-                f"comm {np.mean([r['comm_return'] for r in recent]):.2f}  "
-                f"ho {np.mean([r['ho_rate'] for r in recent]):.3f}  "
-                + "".join(f"{name} {rows[-1][name]:.2f}  " for name in fields)
-                + f"{sps:.0f} sps",
-            )
-            if run.episodes // checkpoint_every > saved_at // checkpoint_every:
-                checkpoint()
-                saved_at = run.episodes
-        if saved_at != run.episodes:
-            checkpoint()
+            log.record(rows, losses)
+            if rows:
+                bar.update(len(rows), log.stats())
+        log.finish()
     finally:
         bar.close()
-        table.close()
-        if writer is not None:
-            writer.close()
+        log.close()

@@ -42,6 +42,22 @@ Workers = Annotated[
     int | None,
     typer.Option(help="parallel cells (default: one per core; 0 = in this process, local only)"),
 ]
+Population = Annotated[
+    bool,
+    typer.Option(
+        "--population",
+        help="train learned cells that share a network and a scenario shape as populations, one per worker, in "
+        "lockstep in one process (bit-identical on the CPU to each cell alone; batched on a GPU)",
+    ),
+]
+Stacked = Annotated[
+    bool | None,
+    typer.Option(
+        "--stacked/--member-by-member",
+        help="with --population: the members' gradient steps as one batched network (default: on a GPU only; on "
+        "the CPU faster, equal to each cell alone to float rounding only)",
+    ),
+]
 
 
 @contextmanager
@@ -95,6 +111,8 @@ def sweep_command(
     backend: Backend = "local",
     address: Address = None,
     workers: Workers = None,
+    population: Population = False,
+    stacked: Stacked = None,
     retry_failed: Annotated[bool, typer.Option(help="re-run cells recorded as failed")] = False,
     table_format: Annotated[
         _TableFormat, typer.Option("--format", help="tidy tables: csv or parquet (needs pyarrow)")
@@ -144,6 +162,8 @@ def sweep_command(
                 retry_failed=retry_failed,
                 progress=progress and not as_json,
                 table_format=_TableFormat(table_format).value,
+                population=population,
+                stacked=stacked,
             )
         finally:
             if executor is not None:
@@ -181,6 +201,8 @@ def reproduce_command(
     backend: Backend = "local",
     address: Address = None,
     workers: Workers = None,
+    population: Population = False,
+    stacked: Stacked = None,
     retry_failed: Annotated[bool, typer.Option(help="re-run cells recorded as failed")] = False,
     progress: Annotated[bool, typer.Option(help="show a progress bar over cells")] = True,
     report_only: Annotated[
@@ -247,6 +269,8 @@ def reproduce_command(
                 report_only=report_only,
                 reevaluate=reevaluate,
                 base=base,
+                population=population,
+                stacked=stacked,
             )
         except ReevaluationError as err:
             _fail(str(err), code=1)
@@ -305,6 +329,8 @@ def study_ablations_command(
     backend: Backend = "local",
     address: Address = None,
     workers: Workers = None,
+    population: Population = False,
+    stacked: Stacked = None,
     retry_failed: Annotated[bool, typer.Option(help="re-run cells recorded as failed")] = False,
     progress: Annotated[bool, typer.Option(help="show a progress bar over cells")] = True,
     list_variants: Annotated[bool, typer.Option("--list", help="list the variants and exit")] = False,
@@ -360,6 +386,8 @@ def study_ablations_command(
                     command=_command_line(),
                     retry_failed=retry_failed,
                     report_only=report_only,
+                    population=population,
+                    stacked=stacked,
                 )
             finally:
                 if executor is not None:

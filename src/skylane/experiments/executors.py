@@ -1,7 +1,8 @@
 """Where the cells of a sweep run: in this process, in local worker processes, or as Ray tasks.
 
-Every executor takes jobs ``(cell, work_dir, run_cell)`` and yields one
-:class:`~skylane.experiments.store.CellOutcome` per job as soon as it finishes (in completion order). A job
+Every executor takes jobs (``(cell, work_dir, run_cell)``, or a
+:class:`~skylane.experiments.runner.PopulationJob` of several cells) and yields one
+:class:`~skylane.experiments.store.CellOutcome` per cell as soon as its job finishes (in completion order). A job
 that raises, or whose worker dies, still yields an outcome (``ok = False``, with the traceback), so one bad
 cell never stops the others.
 
@@ -27,12 +28,10 @@ from collections.abc import Iterator, Sequence
 from typing import Any, Protocol
 
 from skylane.experiments.grid import Cell
-from skylane.experiments.runner import RunCell, execute_cell, single_thread
+from skylane.experiments.runner import Job, execute_job, job_cells, single_thread
 from skylane.experiments.store import CellOutcome
 
 __all__ = ["Executor", "InlineExecutor", "LocalExecutor", "RayExecutor", "make_executor"]
-
-Job = tuple[Cell, str, RunCell]
 
 
 def _lost(cell: Cell, start: float, what: str) -> CellOutcome:
@@ -56,8 +55,8 @@ class InlineExecutor:
     workers = 1
 
     def run(self, jobs: Sequence[Job]) -> Iterator[CellOutcome]:
-        for cell, work_dir, run_cell in jobs:
-            yield execute_cell(cell, work_dir, run_cell)
+        for job in jobs:
+            yield from execute_job(job)
 
     def close(self) -> None:
         pass
@@ -95,20 +94,23 @@ class LocalExecutor:
             return
         self._pool = self._pool or self._new_pool()
         start = time.perf_counter()
-        futures = {self._pool.submit(execute_cell, *job): job[0] for job in jobs}
+        futures = {self._pool.submit(execute_job, job): job_cells(job) for job in jobs}
         broken = finished = False
         try:
             for future in cf.as_completed(futures):
-                cell = futures[future]
+                cells = futures[future]
                 try:
-                    yield future.result()
+                    outcomes = future.result()
                 except cf.process.BrokenProcessPool:
                     # a worker died (out of memory, a crash in native code): which cell killed it is unknown, so
                     # every cell in flight is recorded as failed and can be re-run with --retry-failed
                     broken = True
-                    yield _lost(cell, start, "the worker process died while this cell was running or queued")
+                    what = "the worker process died while this cell was running or queued"
+                    outcomes = [_lost(cell, start, what) for cell in cells]
                 except Exception:
-                    yield _lost(cell, start, "the cell's result could not be received from its worker")
+                    what = "the cell's result could not be received from its worker"
+                    outcomes = [_lost(cell, start, what) for cell in cells]
+                yield from outcomes
             finished = True
         finally:
             for future in futures:
@@ -136,9 +138,9 @@ class LocalExecutor:
             self._pool = None
 
 
-def _ray_job(cell: Cell, work_dir: str, run_cell: RunCell) -> CellOutcome:
+def _ray_job(job: Job) -> list[CellOutcome]:
     single_thread()
-    return execute_cell(cell, work_dir, run_cell)
+    return execute_job(job)
 
 
 class RayExecutor:
@@ -171,16 +173,18 @@ class RayExecutor:
     def run(self, jobs: Sequence[Job]) -> Iterator[CellOutcome]:
         ray = self._ray
         start = time.perf_counter()
-        refs = {self._task.remote(*job): job[0] for job in jobs}
+        refs = {self._task.remote(job): job_cells(job) for job in jobs}
         try:
             while refs:
                 ready, _ = ray.wait(list(refs), num_returns=1)
                 for ref in ready:
-                    cell = refs.pop(ref)
+                    cells = refs.pop(ref)
                     try:
-                        yield ray.get(ref)
+                        outcomes = ray.get(ref)
                     except Exception:
-                        yield _lost(cell, start, "the Ray task of this cell failed (its worker died?)")
+                        what = "the Ray task of this cell failed (its worker died?)"
+                        outcomes = [_lost(cell, start, what) for cell in cells]
+                    yield from outcomes
         finally:
             for ref in refs:
                 ray.cancel(ref, force=True)

@@ -265,6 +265,8 @@ def reproduce(
     retry_failed: bool = False,
     report_only: bool = False,
     reevaluate: bool = False,
+    population: bool = False,
+    stacked: bool | None = None,
 ) -> tuple[SweepReport, Path]:
     """Run (or resume) the Fig. 3-5 cells under ``out_dir``, then write the figures and ``REPORT.md``.
 
@@ -275,6 +277,8 @@ def reproduce(
     ``reevaluate``: evaluate again every finished cell whose evaluation predates skylane.oracle's bounds and can be
     (rule cells; learned cells with their ``policy.pt``), checking that its recorded metrics come out again
     (:func:`~skylane.experiments.runner.reevaluate_cell`), so that an old run gains the bounds without retraining.
+
+    ``population``, ``stacked``: train the learned cells as populations (:func:`~skylane.experiments.sweep.run_sweep`).
     """
     with ResultStore(out_dir).locked():
         return _reproduce(
@@ -288,11 +292,24 @@ def reproduce(
             retry_failed,
             report_only,
             reevaluate,
+            population,
+            stacked,
         )
 
 
 def _reproduce(
-    out_dir, budget, executor, run_cell, progress, command, base, retry_failed, report_only, reevaluate
+    out_dir,
+    budget,
+    executor,
+    run_cell,
+    progress,
+    command,
+    base,
+    retry_failed,
+    report_only,
+    reevaluate,
+    population,
+    stacked,
 ) -> tuple[SweepReport, Path]:
     from skylane.experiments.figures import write_figures
     from skylane.experiments.report import write_report
@@ -320,6 +337,8 @@ def _reproduce(
                 executor=executor,
                 retry_failed=retry_failed,
                 progress=progress,
+                population=population,
+                stacked=stacked,
             )
         finally:  # an interrupted invocation (Ctrl-C, SIGTERM) is logged too: its time counts in the total
             _log_invocation(out_dir, started, sweep, _done(out_dir, cells) - done_before)

@@ -12,7 +12,8 @@ import os
 import socket
 import time
 import traceback
-from collections.abc import Callable, Mapping
+from collections.abc import Callable, Mapping, Sequence
+from dataclasses import dataclass
 from pathlib import Path
 from types import MappingProxyType
 from typing import Any, NamedTuple
@@ -23,12 +24,18 @@ from skylane.experiments.store import CellOutcome, read_rows
 __all__ = [
     "POLICY_FILE",
     "CellRun",
+    "Job",
+    "PopulationJob",
     "ReevaluationError",
     "RunCell",
+    "RunPopulation",
     "execute_cell",
+    "execute_job",
+    "job_cells",
     "reevaluate_cell",
     "single_thread",
     "train_and_evaluate",
+    "train_and_evaluate_population",
 ]
 
 POLICY_FILE = (
@@ -96,33 +103,96 @@ def train_and_evaluate(cell: Cell, work_dir: Path) -> CellRun:
     from skylane.baselines import make_policy
 
     config = cell.config()
-    train_rows: list[dict[str, Any]] = []
-    summary: dict[str, Any] = {}
-    files: dict[str, bytes] = {}
-    if cell.learned:
-        # the tidy tables carry every per-episode metric, so the TensorBoard logs would only cost time and
-        # disk
-        try:
-            result = agents.train(
-                config, cell.episodes, work_dir, resume=True, progress=False, tensorboard=False
-            )
-        except agents.CheckpointError as err:
-            # a damaged checkpoint would fail every retry the same way: keep it aside for inspection and train the
-            # cell afresh (its history is in the moved files too)
-            aside = _move_aside(work_dir)
-            summary["restarted"] = f"{err}; moved to {aside}"
-            result = agents.train(
-                config, cell.episodes, work_dir, resume=True, progress=False, tensorboard=False
-            )
-        train_rows = read_rows(Path(result.metrics_csv))
-        policy = agents.load_policy(result.checkpoint)
-        summary["train_wall_s"] = float(result.wall_s)
-        files[POLICY_FILE] = agents.save_policy(policy, work_dir / POLICY_FILE).read_bytes()
-    else:
+    if not cell.learned:
         policy = make_policy(cell.algo, config, seed=cell.eval_seed)
-    evaluation = agents.evaluate(config, policy, cell.eval_episodes, seed=cell.eval_seed)
+        evaluation = agents.evaluate(config, policy, cell.eval_episodes, seed=cell.eval_seed)
+        return CellRun([], list(evaluation.rows), dict(evaluation.summary))
+    summary: dict[str, Any] = {}
+    # the tidy tables carry every per-episode metric, so the TensorBoard logs would only cost time and disk
+    try:
+        result = agents.train(config, cell.episodes, work_dir, resume=True, progress=False, tensorboard=False)
+    except agents.CheckpointError as err:
+        # a damaged checkpoint would fail every retry the same way: keep it aside for inspection and train the
+        # cell afresh (its history is in the moved files too)
+        aside = _move_aside(work_dir)
+        summary["restarted"] = f"{err}; moved to {aside}"
+        result = agents.train(config, cell.episodes, work_dir, resume=True, progress=False, tensorboard=False)
+    return _evaluate_trained(cell, work_dir, result, summary)
+
+
+def _evaluate_trained(cell: Cell, work_dir: Path, result: Any, summary: dict[str, Any]) -> CellRun:
+    """A trained cell's data: its training rows, the evaluation of its greedy policy, whose weights it keeps."""
+    from skylane import agents
+
+    train_rows = read_rows(Path(result.metrics_csv))
+    policy = agents.load_policy(result.checkpoint)
+    summary["train_wall_s"] = float(result.wall_s)
+    files = {POLICY_FILE: agents.save_policy(policy, work_dir / POLICY_FILE).read_bytes()}
+    evaluation = agents.evaluate(cell.config(), policy, cell.eval_episodes, seed=cell.eval_seed)
     summary.update(evaluation.summary)
     return CellRun(train_rows, list(evaluation.rows), summary, files)
+
+
+RunPopulation = Callable[[Sequence[Cell], Sequence[Path]], list[CellRun]]
+
+
+def train_and_evaluate_population(
+    cells: Sequence[Cell], work_dirs: Sequence[Path], stacked: bool | None = None
+) -> list[CellRun]:
+    """:func:`train_and_evaluate` for learned cells that train as one population (skylane.agents.population:
+    lockstep in this process; member by member, each cell bit-identical on the CPU to the cell trained alone, or
+    ``stacked``, default on a GPU), resumed from their checkpoints. Each cell's summary records the population:
+    ``population`` (its size), ``population_stacked``; ``train_wall_s`` is the population's."""
+    from skylane.agents.population import train_population
+
+    results = train_population(
+        [cell.config() for cell in cells], cells[0].episodes, work_dirs, resume=True, progress=False,
+        tensorboard=False, stacked=stacked,
+    )  # fmt: skip
+    return [
+        _evaluate_trained(
+            cell, work_dir, result, {"population": len(cells), "population_stacked": result.stacked}
+        )
+        for cell, work_dir, result in zip(cells, work_dirs, results, strict=True)
+    ]
+
+
+@dataclass(frozen=True)
+class PopulationJob:
+    """Cells a worker trains as one population; ``run_cell`` runs them one by one if the population fails."""
+
+    cells: tuple[Cell, ...]
+    work_dirs: tuple[str, ...]
+    run_population: RunPopulation
+    run_cell: RunCell
+
+
+Job = tuple[Cell, str, RunCell] | PopulationJob  # what an executor runs: one cell, or a population of cells
+
+
+def job_cells(job: Job) -> tuple[Cell, ...]:
+    return job.cells if isinstance(job, PopulationJob) else (job[0],)
+
+
+def execute_job(job: Job) -> list[CellOutcome]:
+    """:func:`execute_cell` for one cell; for a population, one outcome per cell. A population that raises is run
+    again cell by cell (each resuming from its checkpoint), so that a bad cell fails alone."""
+    if not isinstance(job, PopulationJob):
+        return [execute_cell(*job)]
+    start = time.perf_counter()
+    host = f"{socket.gethostname()}:{os.getpid()}"
+    try:
+        for work_dir in job.work_dirs:
+            Path(work_dir).mkdir(parents=True, exist_ok=True)
+        runs = job.run_population(job.cells, [Path(d) for d in job.work_dirs])
+    except Exception:
+        return [execute_cell(c, d, job.run_cell) for c, d in zip(job.cells, job.work_dirs, strict=True)]
+    wall = time.perf_counter() - start
+    return [
+        CellOutcome(cell.key, True, wall, list(run.train_rows), list(run.eval_rows), dict(run.summary), host=host,
+                    files=dict(run.files))
+        for cell, run in zip(job.cells, runs, strict=True)
+    ]  # fmt: skip
 
 
 class ReevaluationError(RuntimeError):

@@ -377,9 +377,12 @@ def run_study(
     command: str = "skylane study ablations",
     retry_failed: bool = False,
     report_only: bool = False,
+    population: bool = False,
+    stacked: bool | None = None,
 ) -> tuple[SweepReport, Path]:
     """Run (or resume) the study's cells under ``out_dir``, then write REPORT.md, the figures and summary.json;
-    ``report_only``: run nothing, report on the cells finished so far (REPORT.md then says how many)."""
+    ``report_only``: run nothing, report on the cells finished so far (REPORT.md then says how many);
+    ``population``, ``stacked``: train the learned cells as populations (:func:`~skylane.experiments.sweep.run_sweep`)."""
 
     start = time.perf_counter()
     out_dir = Path(out_dir)
@@ -387,7 +390,7 @@ def run_study(
     with ResultStore(out_dir).locked():
         return _study(
             out_dir, cells, variants, budget, bdqn, executor, run_cell, progress, command, retry_failed, start,
-            report_only,
+            report_only, population, stacked,
         )  # fmt: skip
 
 
@@ -404,6 +407,8 @@ def _study(
     retry_failed,
     start,
     report_only,
+    population,
+    stacked,
 ):
     from skylane.experiments.figures import write_panels
     from skylane.experiments.reproduce import _compute_seconds, provenance
@@ -418,7 +423,14 @@ def _study(
         sweep.tables = store.consolidate(cells)
     else:
         sweep = run_sweep(
-            cells, out_dir, run_cell=run_cell, executor=executor, retry_failed=retry_failed, progress=progress
+            cells,
+            out_dir,
+            run_cell=run_cell,
+            executor=executor,
+            retry_failed=retry_failed,
+            progress=progress,
+            population=population,
+            stacked=stacked,
         )
     results = study_results(out_dir)
     groups = [v.name for v in variants] + [f"bdqn:{name}" for name in bdqn] + list(RULES)

@@ -9,6 +9,7 @@
 
 from __future__ import annotations
 
+import functools
 import os
 import signal
 import threading
@@ -20,7 +21,14 @@ from pathlib import Path
 
 from skylane.experiments.executors import Executor, make_executor
 from skylane.experiments.grid import Cell, unique_cells
-from skylane.experiments.runner import RunCell, train_and_evaluate
+from skylane.experiments.runner import (
+    Job,
+    PopulationJob,
+    RunCell,
+    RunPopulation,
+    train_and_evaluate,
+    train_and_evaluate_population,
+)
 from skylane.experiments.store import ResultStore
 
 __all__ = ["SweepReport", "run_sweep"]
@@ -90,17 +98,63 @@ def run_sweep(
     retry_failed: bool = False,
     progress: bool = True,
     table_format: str = "csv",
+    population: bool = False,
+    run_population: RunPopulation | None = None,
+    stacked: bool | None = None,
 ) -> SweepReport:
     """Run every unfinished cell of ``cells`` under ``out_dir`` (see the module docstring).
 
     ``executor`` defaults to local worker processes, one per core; it is closed here only if created here. The
     folder is locked for the sweep's duration (ResultStore.locked): a second sweep on it fails at once.
+    ``population``: learned cells that can train together (skylane.agents.population.population_key, the same
+    number of episodes) run as populations, one per worker (``run_population``; each cell's results are those it
+    would have alone, bit for bit on the CPU); ``stacked``: their gradient steps as one batched network (default: on a
+    GPU only; on the CPU faster, but equal to the cells alone to float rounding only, so their episodes drift apart).
     """
+    if run_population is None:
+        run_population = functools.partial(train_and_evaluate_population, stacked=stacked)
     with ResultStore(out_dir).locked():
-        return _run_sweep(cells, out_dir, run_cell, executor, retry_failed, progress, table_format)
+        return _run_sweep(
+            cells,
+            out_dir,
+            run_cell,
+            executor,
+            retry_failed,
+            progress,
+            table_format,
+            population,
+            run_population,
+        )
 
 
-def _run_sweep(cells, out_dir, run_cell, executor, retry_failed, progress, table_format) -> SweepReport:
+def _jobs(
+    order: list[Cell], store: ResultStore, run_cell: RunCell, population: RunPopulation | None, workers: int
+) -> list[Job]:
+    """One job per cell, or with ``population`` one per worker and group of learned cells that can train together
+    (first, in ``order``'s order), cells alone after them."""
+    if population is None:
+        return [(c, str(store.work_dir(c)), run_cell) for c in order]
+    from skylane.agents.population import population_key
+
+    groups: dict[tuple[str, int], list[Cell]] = {}
+    for cell in order:
+        if cell.learned:
+            groups.setdefault((population_key(cell.config()), cell.episodes), []).append(cell)
+    jobs: list[Job] = []
+    together: set[str] = set()
+    for group in groups.values():
+        n = min(workers, len(group))
+        for part in (group[i::n] for i in range(n)):
+            if len(part) > 1:
+                dirs = tuple(str(store.work_dir(c)) for c in part)
+                jobs.append(PopulationJob(tuple(part), dirs, population, run_cell))
+                together.update(c.key for c in part)
+    return jobs + [(c, str(store.work_dir(c)), run_cell) for c in order if c.key not in together]
+
+
+def _run_sweep(
+    cells, out_dir, run_cell, executor, retry_failed, progress, table_format, population, run_population
+) -> SweepReport:
     start = time.perf_counter()
     cells = unique_cells(cells)
     store = ResultStore(out_dir)
@@ -135,7 +189,8 @@ def _run_sweep(cells, out_dir, run_cell, executor, retry_failed, progress, table
             # within a seed longest first (training episodes as the cost), so the cells that finish last are short
             # ones and the workers run out of work at nearly the same time
             order = sorted(pending, key=lambda c: (c.seed, -c.episodes))
-            jobs = [(c, str(store.work_dir(c)), run_cell) for c in order]
+            workers = executor.workers if executor is not None else 1
+            jobs = _jobs(order, store, run_cell, run_population if population else None, workers)
             for outcome in executor.run(jobs) if pending else ():
                 cell = by_key[outcome.key]
                 store.write_outcome(cell, outcome)
