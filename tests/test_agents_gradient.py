@@ -58,9 +58,8 @@ def assert_same_learner(a: Learner, b: Learner) -> None:
 def test_the_hand_written_gradient_is_autograds_bit_for_bit(algo, options, n_rf):
     reference, fast = learners(algo, n_rf, **options)
     batches = synthetic_batches(6, 16, OBS_DIM, (5, n_rf), seed=n_rf)
-    for (
-        batch
-    ) in batches:  # a UAV with no candidate BS: its comm branch falls back to all-valid (ActionLayout)
+    # UAVs with no candidate BS: their comm branch falls back to all-valid (ActionLayout.branch_masks)
+    for batch in batches:
         batch.mask[:2, 5:] = False
         batch.next_mask[3:5, 5:] = False
     for i in range(60):  # several target copies (every 9 updates) and Adam's bias correction running

@@ -157,27 +157,38 @@ def _adam(params: Any, lr: float) -> torch.optim.Adam:
         return torch.optim.Adam(params, lr=lr)
 
 
-def _adam_step(optimizer: torch.optim.Adam) -> None:
-    """``optimizer.step()`` for a fused Adam over skylane's one flat parameter, by the kernel itself.
+def _adam_step(*optimizers: torch.optim.Adam) -> None:
+    """``optimizer.step()`` for fused Adams over skylane's one flat parameter each, by the kernel itself, in one
+    multi-tensor call (a population's members, skylane.agents.population: one kernel launch for all on a GPU).
 
     torch.optim's step spends more time in Python (hooks, grouping tensors by device, per-step checks) than the
     kernel spends on the learner's ~190k parameters; this calls the same kernel with the same state as
     ``Adam._fused_adam`` does, so the numbers are the same bit for bit (the learner's tests compare it with
-    ``optimizer.step()``). The first step, which creates the state, and any other optimiser go through ``step()``.
+    ``optimizer.step()``). The first step, which creates the state, optimisers that are not fused, and optimisers
+    whose hyper-parameters differ from the first's go through ``step()``.
     """
-    group = optimizer.param_groups[0]
-    param = group["params"][0]
-    state = optimizer.state.get(param)
+    groups = [opt.param_groups[0] for opt in optimizers]
+    params = [group["params"][0] for group in groups]
+    states = [opt.state.get(param) for opt, param in zip(optimizers, params, strict=True)]
     kernel = getattr(torch, "_fused_adam_", None)
-    if not state or not group.get("fused") or kernel is None or group["amsgrad"] or group["maximize"]:
-        optimizer.step()
+    hyper = ("lr", "betas", "eps", "weight_decay")
+    first = groups[0]
+    if (
+        kernel is None
+        or not all(states)
+        or not all(g.get("fused") and not g["amsgrad"] and not g["maximize"] for g in groups)
+        or any(g[k] != first[k] for g in groups for k in hyper)
+    ):
+        for opt in optimizers:
+            opt.step()
         return
-    beta1, beta2 = group["betas"]
-    state["step"].add_(1)
+    beta1, beta2 = first["betas"]
+    for state in states:
+        state["step"].add_(1)
     kernel(
-        [param], [param.grad], [state["exp_avg"]], [state["exp_avg_sq"]], [], [state["step"]],
-        amsgrad=False, lr=group["lr"], beta1=beta1, beta2=beta2, weight_decay=group["weight_decay"],
-        eps=group["eps"], maximize=False, grad_scale=None, found_inf=None,
+        params, [p.grad for p in params], [s["exp_avg"] for s in states], [s["exp_avg_sq"] for s in states], [],
+        [s["step"] for s in states], amsgrad=False, lr=first["lr"], beta1=beta1, beta2=beta2,
+        weight_decay=first["weight_decay"], eps=first["eps"], maximize=False, grad_scale=None, found_inf=None,
     )  # fmt: skip
 
 
@@ -291,10 +302,14 @@ class Learner:
             self.optimizer.step()
         else:
             _adam_step(self.optimizer)
+        self.count_update()
+        return loss.detach()
+
+    def count_update(self) -> None:
+        """Count a finished gradient step; a hard target copy every ``agent.dqn.target_update`` of them."""
         self.updates += 1
         if self.target is not None and self.updates % self.agent.dqn.target_update == 0:
             self.target.load_state_dict(self.online.state_dict())
-        return loss.detach()
 
     def state_dict(self) -> dict[str, Any]:
         """Weights, optimizer state and update counter: tensors and plain containers only."""
@@ -451,9 +466,13 @@ class DQN:
     def update(self) -> list[torch.Tensor]:
         losses = []
         while self.update_credit >= 1.0:
-            losses.append(self.learner.update(self.replay.sample(self.agent.dqn.batch_size, self.device)))
-            self.update_credit -= 1.0
+            losses.append(self.learner.update(self.next_batch()))
         return losses
+
+    def next_batch(self) -> Batch:
+        """The minibatch of one owed gradient step, its credit spent."""
+        self.update_credit -= 1.0
+        return self.replay.sample(self.agent.dqn.batch_size, self.device)
 
     def log_fields(self) -> dict[str, float]:
         return {"epsilon": self.epsilon}

@@ -129,29 +129,6 @@ def _output(layers: Layers, hidden: torch.Tensor, weight: torch.Tensor) -> torch
     return torch.baddbmm(layers[-1][1][:, None, :], hidden, weight)
 
 
-def _adam_steps(optimizers: Sequence[torch.optim.Adam]) -> None:
-    """:func:`skylane.agents.dqn._adam_step` for several learners as one fused multi-tensor call (one kernel launch
-    for all members on a GPU); member by member where an optimiser has no state yet or is not fused."""
-    kernel = getattr(torch, "_fused_adam_", None)
-    groups = [opt.param_groups[0] for opt in optimizers]
-    states = [opt.state.get(g["params"][0]) for opt, g in zip(optimizers, groups, strict=True)]
-    group = groups[0]
-    if kernel is None or not all(states) or not all(g.get("fused") for g in groups) or group["amsgrad"]:
-        for opt in optimizers:
-            _adam_step(opt)
-        return
-    params = [g["params"][0] for g in groups]
-    for state in states:
-        state["step"].add_(1)
-    beta1, beta2 = group["betas"]
-    kernel(
-        params, [p.grad for p in params], [s["exp_avg"] for s in states], [s["exp_avg_sq"] for s in states], [],
-        [s["step"] for s in states], amsgrad=False, lr=group["lr"], beta1=beta1, beta2=beta2,
-        weight_decay=group["weight_decay"], eps=group["eps"], maximize=group["maximize"], grad_scale=None,
-        found_inf=None,
-    )  # fmt: skip
-
-
 class StackedLearners:
     """N :class:`skylane.agents.dqn.Learner` of one shape and rule as one batched network (see the module
     docstring): :meth:`greedy` and :meth:`update` for all members at once."""
@@ -223,14 +200,11 @@ class StackedLearners:
         grads[:, : first.trunk_size].mul_(net.trunk_grad_scale)
         norm = torch.linalg.vector_norm(grads, dim=1, keepdim=True)
         grads.mul_(torch.clamp(dqn.grad_clip / (norm + 1e-6), max=1.0))
-        _adam_steps([learner.optimizer for learner in self.learners])
-        q_taken, target = q_taken.view(n, rows, -1), target.view(n, rows, -1)
-        losses = [branch_td_loss(q_taken[i], target[i], dqn.loss) for i in range(n)]
+        _adam_step(*(learner.optimizer for learner in self.learners))
         for learner in self.learners:
-            learner.updates += 1
-            if learner.target is not None and learner.updates % dqn.target_update == 0:
-                learner.target.load_state_dict(learner.online.state_dict())
-        return losses
+            learner.count_update()
+        q_taken, target = q_taken.view(n, rows, -1), target.view(n, rows, -1)
+        return [branch_td_loss(q_taken[i], target[i], dqn.loss) for i in range(n)]
 
     def _backward(self, inputs: list[torch.Tensor], weight: torch.Tensor, d_out: torch.Tensor) -> None:
         """skylane.agents.dqn_gradient's dense backward, every member at once, into the stacked gradient rows."""
@@ -315,18 +289,14 @@ class Population:
         member by member otherwise (while some start learning later than others)."""
         algos = [run.algorithm for run in runs]
         losses: list[list[torch.Tensor]] = [[] for _ in runs]
-        batch_size = algos[0].agent.dqn.batch_size
         while any(a.update_credit >= 1.0 for a in algos):
             if all(a.update_credit >= 1.0 for a in algos):
-                batches = [a.replay.sample(batch_size, a.device) for a in algos]
-                for i, loss in enumerate(self.learners.update(batches)):
+                for i, loss in enumerate(self.learners.update([a.next_batch() for a in algos])):
                     losses[i].append(loss)
-                    algos[i].update_credit -= 1.0
                 continue
             for i, a in enumerate(algos):
                 if a.update_credit >= 1.0:
-                    losses[i].append(a.learner.update(a.replay.sample(batch_size, a.device)))
-                    a.update_credit -= 1.0
+                    losses[i].append(a.learner.update(a.next_batch()))
         return losses
 
     def state_dict(self, member: int) -> dict[str, Any]:

@@ -75,24 +75,26 @@ def single_thread() -> None:
 def execute_cell(cell: Cell, work_dir: str, run_cell: RunCell) -> CellOutcome:
     """Run ``run_cell`` for ``cell``; any exception becomes a failed outcome carrying the traceback."""
     start = time.perf_counter()
-    host = f"{socket.gethostname()}:{os.getpid()}"
     try:
         Path(work_dir).mkdir(parents=True, exist_ok=True)
         train_rows, eval_rows, summary, files = run_cell(cell, Path(work_dir))
     except Exception:
         return CellOutcome(
-            cell.key, False, time.perf_counter() - start, error=traceback.format_exc(), host=host
+            cell.key, False, time.perf_counter() - start, error=traceback.format_exc(), host=_host()
         )
+    return _finished(cell, CellRun(train_rows, eval_rows, summary, files), time.perf_counter() - start)
+
+
+def _host() -> str:
+    return f"{socket.gethostname()}:{os.getpid()}"
+
+
+def _finished(cell: Cell, run: CellRun, wall: float) -> CellOutcome:
+    """The outcome of a cell that ran to the end."""
     return CellOutcome(
-        cell.key,
-        True,
-        time.perf_counter() - start,
-        list(train_rows),
-        list(eval_rows),
-        dict(summary),
-        host=host,
-        files=dict(files),
-    )
+        cell.key, True, wall, list(run.train_rows), list(run.eval_rows), dict(run.summary), host=_host(),
+        files=dict(run.files),
+    )  # fmt: skip
 
 
 def train_and_evaluate(cell: Cell, work_dir: Path) -> CellRun:
@@ -180,7 +182,6 @@ def execute_job(job: Job) -> list[CellOutcome]:
     if not isinstance(job, PopulationJob):
         return [execute_cell(*job)]
     start = time.perf_counter()
-    host = f"{socket.gethostname()}:{os.getpid()}"
     try:
         for work_dir in job.work_dirs:
             Path(work_dir).mkdir(parents=True, exist_ok=True)
@@ -188,11 +189,7 @@ def execute_job(job: Job) -> list[CellOutcome]:
     except Exception:
         return [execute_cell(c, d, job.run_cell) for c, d in zip(job.cells, job.work_dirs, strict=True)]
     wall = time.perf_counter() - start
-    return [
-        CellOutcome(cell.key, True, wall, list(run.train_rows), list(run.eval_rows), dict(run.summary), host=host,
-                    files=dict(run.files))
-        for cell, run in zip(job.cells, runs, strict=True)
-    ]  # fmt: skip
+    return [_finished(cell, run, wall) for cell, run in zip(job.cells, runs, strict=True)]
 
 
 class ReevaluationError(RuntimeError):

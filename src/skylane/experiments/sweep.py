@@ -111,19 +111,13 @@ def run_sweep(
     would have alone, bit for bit on the CPU); ``stacked``: their gradient steps as one batched network (default: on a
     GPU only; on the CPU faster, but equal to the cells alone to float rounding only, so their episodes drift apart).
     """
-    if run_population is None:
+    if not population:
+        run_population = None
+    elif run_population is None:
         run_population = functools.partial(train_and_evaluate_population, stacked=stacked)
     with ResultStore(out_dir).locked():
         return _run_sweep(
-            cells,
-            out_dir,
-            run_cell,
-            executor,
-            retry_failed,
-            progress,
-            table_format,
-            population,
-            run_population,
+            cells, out_dir, run_cell, executor, retry_failed, progress, table_format, run_population
         )
 
 
@@ -153,7 +147,7 @@ def _jobs(
 
 
 def _run_sweep(
-    cells, out_dir, run_cell, executor, retry_failed, progress, table_format, population, run_population
+    cells, out_dir, run_cell, executor, retry_failed, progress, table_format, run_population
 ) -> SweepReport:
     start = time.perf_counter()
     cells = unique_cells(cells)
@@ -190,7 +184,7 @@ def _run_sweep(
             # ones and the workers run out of work at nearly the same time
             order = sorted(pending, key=lambda c: (c.seed, -c.episodes))
             workers = executor.workers if executor is not None else 1
-            jobs = _jobs(order, store, run_cell, run_population if population else None, workers)
+            jobs = _jobs(order, store, run_cell, run_population, workers)
             for outcome in executor.run(jobs) if pending else ():
                 cell = by_key[outcome.key]
                 store.write_outcome(cell, outcome)
