@@ -181,6 +181,39 @@ def test_split_rewards_target_in_the_learner():
     assert learner.td_target(batch()).tolist() == [[pytest.approx(-1.1), pytest.approx(-1.35)]]
 
 
+def test_a_comm_branch_with_its_own_discount():
+    # branch_gammas [0.8, 0]: the transport branch bootstraps as above, the comm branch learns its reward alone
+    learner = Learner(
+        agent(
+            algo="bddqn",
+            gamma=0.8,
+            branch_rewards="split",
+            value_streams="per_branch",
+            branch_gammas=(0.8, 0.0),
+        ),
+        OBS_DIM,
+        DIMS,
+    )
+    set_constant(learner.online, (0.0, 0.0), [0, 1, 0, 0, 0], [2, 0, 5])
+    set_constant(learner.target, (1.0, 2.0), [3, 0, 0, 0, 0], [0, 4, 9])
+    # transport: 0.5 + 0.8 * (-2) = -1.1 (as with one gamma); comm: 0.25 + 0 * (-2) = 0.25
+    assert learner.td_target(batch()).tolist() == [[pytest.approx(-1.1), pytest.approx(0.25)]]
+
+
+@pytest.mark.parametrize(
+    "options",
+    [
+        {"branch_gammas": (0.8, 0.0)},
+        {"branch_gammas": (0.8,), "branch_rewards": "split", "value_streams": "per_branch"},
+    ],
+)
+def test_branch_discounts_need_split_rewards_and_one_per_branch(options):
+    with pytest.raises(ConfigError, match=r"branch_gammas.*'split'"):
+        agent(**options)
+    with pytest.raises(ValueError, match="need split branch rewards"):
+        branching_target(torch.tensor([1.0]), torch.tensor([F]), torch.tensor([[2.0, 4.0]]), (0.8, 0.0))
+
+
 def test_split_rewards_need_a_value_stream_per_branch():
     with pytest.raises(ConfigError, match="value_streams = 'per_branch'"):
         agent(branch_rewards="split")

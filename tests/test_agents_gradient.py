@@ -28,6 +28,7 @@ CASES = [
     ("bdqn", {"branch_rewards": "split", "value_streams": "per_branch"}),
     ("bddqn", {"branch_rewards": "split", "value_streams": "per_branch", "dueling": "mean", "loss": "huber"}),
     ("bddqn", {"value_streams": "per_branch", "gamma": 0.99}),
+    ("bddqn", {"branch_rewards": "split", "value_streams": "per_branch", "branch_gammas": (0.8, 0.0)}),
 ]
 
 

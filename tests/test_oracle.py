@@ -14,7 +14,7 @@ from skylane.agents.evaluation import evaluate
 from skylane.baselines import POLICIES, make_policy
 from skylane.config import SkylaneConfig, with_overrides
 from skylane.env.core import AerialHighwayCore
-from skylane.oracle import best_association, best_comm_return, fewest_handovers
+from skylane.oracle import best_association, best_comm_return, fewest_handovers, lookahead_comm_return
 from skylane.radio import normalised_rate
 
 REF = 5.0
@@ -146,6 +146,85 @@ def test_bad_shapes_are_named():
         fewest_handovers(np.zeros((3, 2), int), np.ones((3,), bool))
 
 
+def _brute_lookahead(cand, sir, flying, horizon):
+    """The receding-horizon planner by enumeration: at each slot every plan of the window from the actual state, the
+    best one's first step (ties: fewer handovers in the window, then the first candidate in list order)."""
+    T = len(cand)
+    options = [([b for b in cand[t] if b >= 0] if flying[t] else []) or [-1] for t in range(T)]
+    b, H, total = -1, 0, 0.0
+    for t in range(T):
+        if options[t] == [-1]:
+            b = -1
+            continue
+        best = None
+        for plan in itertools.product(*options[t : min(T, t + horizon + 1)]):
+            prev, dh, value = b, 0, 0.0
+            for w, c in enumerate(plan, start=t):
+                if prev >= 0 and c >= 0 and c != prev:
+                    dh += 1
+                if c >= 0:
+                    value += float(normalised_rate(sir[w][list(cand[w]).index(c)], REF)) * (
+                        1 - min(1.0, (H + dh) / (w + 1))
+                    )
+                prev = c
+            key = (value, -dh, -list(cand[t]).index(plan[0]))
+            if best is None or key > best[0]:
+                best = (key, plan[0])
+        c = best[1]
+        if b >= 0 and c != b:
+            H += 1
+        b = c
+        total += float(normalised_rate(sir[t][list(cand[t]).index(c)], REF)) * (1 - min(1.0, H / (t + 1)))
+    return total, H
+
+
+@st.composite
+def _distinct_case(draw):
+    """As ``_case``, with distinct SIRs below the rate's saturation, so that no two plans tie."""
+    cand, _, flying = draw(_case())
+    T, K = cand.shape
+    values = draw(st.lists(st.floats(-15, 4.5), min_size=T * K, max_size=T * K, unique=True))
+    return cand, np.array(values).reshape(T, K), flying
+
+
+@settings(max_examples=200, deadline=None)
+@given(_distinct_case(), st.integers(0, 6))
+def test_the_lookahead_planner_is_the_brute_force_planner(case, horizon):
+    cand, sir, flying = case
+    got, handovers = lookahead_comm_return(*_one_uav(cand, sir, flying), horizon=horizon, sir_ref_db=REF)
+    want, want_h = _brute_lookahead(cand, sir, flying, horizon)
+    assert got[0, 0] == pytest.approx(want, abs=1e-12)
+    assert handovers[0, 0] == want_h
+
+
+@settings(max_examples=100, deadline=None)
+@given(_case())
+def test_a_planner_that_sees_the_whole_episode_earns_the_optimum(case):
+    cand, sir, flying = case
+    best, _ = best_comm_return(*_one_uav(cand, sir, flying), sir_ref_db=REF)
+    for horizon in (len(cand) - 1, 100):
+        got, _ = lookahead_comm_return(*_one_uav(cand, sir, flying), horizon=horizon, sir_ref_db=REF)
+        assert got[0, 0] == pytest.approx(best[0, 0], abs=1e-12)
+    myopic, _ = lookahead_comm_return(*_one_uav(cand, sir, flying), horizon=0, sir_ref_db=REF)
+    assert myopic[0, 0] <= best[0, 0] + 1e-12
+
+
+def test_the_myopic_planner_takes_a_ping_pong_that_foresight_refuses():
+    # slot 9's BS 2 at -7 dB beats BS 1's -8 dB by more than the handover's cost in slot 9 (xi = 1/9), so the myopic
+    # planner goes, and is forced back in slot 10 (two handovers, xi = 2/10 there): less than staying. With one slot
+    # of foresight the planner sees the return coming and stays, as the optimum does
+    case = _ping_pong_case(-7.0)
+    stay = 10 * _r(-8)
+    pong = 8 * _r(-8) + _r(-7) * (1 - 1 / 9) + _r(-8) * (1 - 2 / 10)
+    assert _r(-7) * (1 - 1 / 9) > _r(-8) and pong < stay
+    myopic, h0 = lookahead_comm_return(*case, horizon=0, sir_ref_db=REF)
+    ahead, h1 = lookahead_comm_return(*case, horizon=1, sir_ref_db=REF)
+    assert h0[0, 0] == 2 and myopic[0, 0] == pytest.approx(pong, abs=1e-14)
+    assert h1[0, 0] == 0 and ahead[0, 0] == pytest.approx(stay, abs=1e-14)
+    with pytest.raises(ValueError, match="horizon = -1 is invalid"):
+        lookahead_comm_return(*case, horizon=-1)
+
+
 def _fly(core, seed, choose):
     """One episode per env copy on the autopilot (its trajectories do not depend on the association); ``choose(t,
     core)`` gives the comm action. Returns the recorded (cand, sir, flying) and the per-UAV comm return."""
@@ -188,6 +267,20 @@ def test_replaying_the_optimal_sequence_in_the_env_earns_the_optimum():
     (cand2, _, _), ret = _fly(core, 7, follow)
     np.testing.assert_array_equal(np.sort(cand2, axis=-1), np.sort(cand, axis=-1))  # the order is WR's
     np.testing.assert_allclose(ret, best, rtol=1e-6)  # the env's rewards are float32
+
+
+def test_the_myopic_rule_in_the_env_earns_what_the_planner_without_foresight_earns():
+    # the env's Eq. 14 rewards of the myopic rule, flown with its own choices, against the planner at horizon 0 on
+    # the trajectories it recorded: one rule, two implementations (the env's xi after the slot's handover)
+    cfg = with_overrides(SkylaneConfig(), {"bs.n_bs": 15, "episode.duration": 25})
+    core = AerialHighwayCore(cfg, n_envs=6)
+    myopic = make_policy("myopic", cfg)
+    (cand, sir, flying), ret = _fly(
+        core, 3, lambda t, c: myopic.comm(c.state, c.action_mask(), c.config.association.quota)
+    )
+    planned, handovers = lookahead_comm_return(cand, sir, flying, 0)
+    assert handovers.sum() > 0  # the case exercises handovers
+    np.testing.assert_allclose(ret, planned, rtol=1e-6)  # the env's rewards are float32
 
 
 @pytest.mark.parametrize("name", [*POLICIES, "a3@vmax", "sticky@vmax"])

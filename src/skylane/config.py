@@ -322,6 +322,14 @@ class DQNConfig(_Section):
         option=True,
         doc="shared: one V(s) for every branch (the paper, Eq. 15); per_branch: a V_d(s) per branch",
     )
+    branch_gammas: tuple[float, ...] = param(
+        (),
+        lo=0.0,
+        hi=1.0,
+        option=True,
+        doc="with split branch rewards, each branch's own discount [transport, comm] (e.g. [0.8, 0]: a comm "
+        "branch that learns the present slot's reward alone); empty: gamma for every branch (the paper)",
+    )
 
     def _check(self) -> None:
         if not self.hidden:
@@ -332,6 +340,17 @@ class DQNConfig(_Section):
             raise ConfigError(
                 "branch_rewards", "split", "'sum', or 'split' together with value_streams = 'per_branch'"
             )
+        # a branch can have its own discount only if it has its own reward and value
+        if self.branch_gammas and (self.branch_rewards != "split" or len(self.branch_gammas) != 2):
+            raise ConfigError(
+                "branch_gammas",
+                list(self.branch_gammas),
+                "[] (gamma for every branch), or [transport, comm] in [0, 1] with branch_rewards = 'split'",
+            )
+
+    def discount(self) -> float | tuple[float, ...]:
+        """Eq. 16's gamma, or the per-branch discounts (transport, comm) of ``branch_gammas``."""
+        return self.branch_gammas or self.gamma
 
 
 @dataclass(frozen=True)

@@ -15,6 +15,9 @@ it its chosen or its best vacant candidate), so the oracle never idles voluntari
 Where a BS can overflow (``n_uavs > quota``) the programme ignores the quota: its optimum is then an upper bound,
 not necessarily reachable. Every result carries ``oracle_exact`` to say which (skylane.agents.evaluation).
 
+:func:`lookahead_comm_return` is a reference between a causal policy and this optimum: a receding-horizon planner
+that knows the next ``horizon`` slots exactly (``horizon = 0``: only the present slot, as a policy observes it).
+
 Inputs are the candidate lists the UAVs observed, slot by slot, as the core exposes them before each step
 (``core.cand``, ``core.sir_db`` read at the candidates, ``core.flying``): shapes [T, E, U, K], -1 padded.
 """
@@ -27,7 +30,7 @@ import numpy as np
 from skylane.association.candidates import NO_BS
 from skylane.radio import normalised_rate
 
-__all__ = ["best_association", "best_comm_return", "fewest_handovers"]
+__all__ = ["best_association", "best_comm_return", "fewest_handovers", "lookahead_comm_return"]
 
 _NEG = -np.inf
 
@@ -263,3 +266,127 @@ def fewest_handovers(cand: np.ndarray, flying: np.ndarray) -> np.ndarray:
     if cand.shape[0]:
         _fewest_kernel(cand, flying, out)
     return out
+
+
+@nb.njit(cache=True)
+def _lookahead_kernel(cand, gain, flying, horizon, factor, out, handovers):
+    """The receding-horizon planner of :func:`lookahead_comm_return` for every (env copy, UAV).
+
+    At slot t, from the UAV's actual state (serving BS ``b``, ``H`` handovers so far), a forward dynamic programme
+    over the window t..t + horizon: state (candidate s of the window slot, or K = not served; dh = handovers made in
+    the window), value = the window's Eq. 14 terms with the true H + dh, ``first`` = the slot-t candidate the state's
+    best plan starts with. The planner takes the first choice of the best final state (ties: fewer handovers, then
+    the smaller index), earns slot t's reward and moves on.
+    """
+    T, E, U, K = cand.shape
+    S = K + 1
+    W = horizon + 1
+    value = np.empty((S, W + 1))
+    nxt = np.empty((S, W + 1))
+    first = np.empty((S, W + 1), dtype=np.int64)
+    nfirst = np.empty((S, W + 1), dtype=np.int64)
+    for e in range(E):
+        for u in range(U):
+            b, H, total = NO_BS, 0, 0.0
+            for t in range(T):
+                served = False
+                if flying[t, e, u]:
+                    for i in range(K):
+                        if cand[t, e, u, i] != NO_BS:
+                            served = True
+                if not served:  # an outage: the serving BS is lost, H unchanged, no reward
+                    b = NO_BS
+                    continue
+                end = min(T, t + W)
+                value[:] = _NEG
+                for i in range(K):  # the window's first slot, from the actual state
+                    c = cand[t, e, u, i]
+                    if c == NO_BS:
+                        continue
+                    dh = 0 if (b == NO_BS or c == b) else 1
+                    value[i, dh] = gain[t, e, u, i] * factor[t, H + dh]
+                    first[i, dh] = i
+                for w in range(t + 1, end):
+                    nxt[:] = _NEG
+                    n_dh = w - t + 2  # dh after slot w: at most w - t + 1 (a handover in every window slot)
+                    any_cand = False
+                    if flying[w, e, u]:
+                        for i in range(K):
+                            if cand[w, e, u, i] != NO_BS:
+                                any_cand = True
+                    for dh in range(n_dh):
+                        if not any_cand:
+                            for s in range(S):
+                                if value[s, dh] > nxt[K, dh]:
+                                    nxt[K, dh] = value[s, dh]
+                                    nfirst[K, dh] = first[s, dh]
+                            continue
+                        for i in range(K):
+                            c = cand[w, e, u, i]
+                            if c == NO_BS:
+                                continue
+                            same = _same_slot(cand[w - 1, e, u], c)
+                            # no handover: from "not served" (a free re-attachment) or from the same BS
+                            v, f = value[K, dh], first[K, dh]
+                            if same >= 0 and value[same, dh] > v:
+                                v, f = value[same, dh], first[same, dh]
+                            if dh >= 1:  # a handover from another serving BS, with one handover fewer before
+                                for j in range(K):
+                                    if j != same and value[j, dh - 1] > v:
+                                        v, f = value[j, dh - 1], first[j, dh - 1]
+                            if v > _NEG:
+                                nxt[i, dh] = v + gain[w, e, u, i] * factor[w, H + dh]
+                                nfirst[i, dh] = f
+                    value, nxt = nxt, value
+                    first, nfirst = nfirst, first
+                best_v, pick = _NEG, -1
+                for dh in range(end - t + 1):
+                    for s in range(S):
+                        if value[s, dh] > best_v:
+                            best_v, pick = value[s, dh], first[s, dh]
+                c = cand[t, e, u, pick]
+                if b != NO_BS and c != b:
+                    H += 1
+                b = c
+                total += gain[t, e, u, pick] * factor[t, H]
+            out[e, u] = total
+            handovers[e, u] = H
+
+
+def lookahead_comm_return(
+    cand: np.ndarray,
+    sir_db: np.ndarray,
+    flying: np.ndarray,
+    horizon: int,
+    sir_ref_db: float = 5.0,
+    w3: float = 1.0,
+) -> tuple[np.ndarray, np.ndarray]:
+    """The comm return (Eq. 14 summed over slots 1..T) [E, U] and handovers [E, U] of a planner with ``horizon``
+    slots of perfect foresight.
+
+    At every slot the planner knows the candidates and SIRs of that slot and the next ``horizon`` ones, picks the
+    association sequence that maximises the Eq. 14 terms of that window from its actual serving BS and handover
+    count, and takes its first step (receding horizon). ``horizon = 0`` is the myopic maximiser of the present slot's
+    reward, a causal rule; ``horizon >= T - 1`` earns :func:`best_comm_return`'s optimum. Between the two it says how
+    much foresight a policy would need to come within a given fraction of the optimum. Shapes as
+    :func:`best_comm_return`; the quota is ignored as there.
+    """
+    if horizon < 0:
+        raise ValueError(f"horizon = {horizon} is invalid: allowed >= 0")
+    cand = np.ascontiguousarray(cand, dtype=np.int64)
+    sir_db = np.asarray(sir_db, dtype=np.float64)
+    flying = np.ascontiguousarray(flying, dtype=np.bool_)
+    _check(cand, flying, sir_db)
+    valid = (cand != NO_BS) & flying[..., None]
+    gain = np.zeros(cand.shape)
+    gain[valid] = w3 * normalised_rate(sir_db[valid], sir_ref_db)
+    T, E, U, _ = cand.shape
+    horizon = min(horizon, max(T - 1, 0))
+    factor = np.empty((max(T, 1), T + 1))  # Eq. 14's 1 - min(1, h / t) of slot t + 1 with h handovers
+    for t in range(T):
+        factor[t] = 1.0 - np.minimum(1.0, np.arange(T + 1) / (t + 1.0))
+    out = np.zeros((E, U))
+    handovers = np.zeros((E, U), dtype=np.int64)
+    if T:
+        _lookahead_kernel(cand, gain, flying, horizon, factor, out, handovers)
+    return out, handovers

@@ -65,6 +65,11 @@ def param(
     return field(default=default, metadata=meta)
 
 
+def _default(f: dataclasses.Field) -> Any:
+    """A field's default, also where it is a factory's (a tuple default is)."""
+    return f.default_factory() if f.default_factory is not dataclasses.MISSING else f.default
+
+
 def _range_text(meta: Mapping[str, Any]) -> str:
     if meta.get("choices"):
         return "one of " + ", ".join(repr(c) for c in meta["choices"])
@@ -163,6 +168,6 @@ class _Section:
             v = getattr(self, f.name)
             if isinstance(v, _Section):
                 out[f.name] = v.identity_dict()
-            elif f.metadata.get("option") and v == f.default:
+            elif f.metadata.get("option") and v == _default(f):
                 out.pop(f.name, None)
         return out

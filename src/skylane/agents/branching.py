@@ -62,7 +62,11 @@ def branch_rewards(r_tran: torch.Tensor, r_comm: torch.Tensor, split: bool) -> t
 
 
 def branching_target(
-    rewards: torch.Tensor, terminated: torch.Tensor, next_q: torch.Tensor, gamma: float, split: bool = False
+    rewards: torch.Tensor,
+    terminated: torch.Tensor,
+    next_q: torch.Tensor,
+    gamma: float | tuple[float, ...],
+    split: bool = False,
 ) -> torch.Tensor:
     """Paper Eq. 16 (the branching TD target): y = r + gamma (1 - terminated) (1/D) sum_d Q_d^-(s', a*_d).
 
@@ -72,11 +76,15 @@ def branching_target(
     ([B, 1]). With ``split = True`` (the branch_rewards = "split" ablation), ``rewards`` [B, D] holds each
     branch's own reward and each branch bootstraps from its own next value (the BDQ paper's independent-target
     variant), since a branch that learns only r_tran estimates a transport return that must not mix with the
-    comm one.
+    comm one. There, ``gamma`` may be one discount per branch (``agent.dqn.branch_gammas``).
     """
     not_done = 1.0 - terminated.to(next_q.dtype)
     if split:
+        if isinstance(gamma, tuple):
+            gamma = torch.tensor(gamma, dtype=next_q.dtype)
         return rewards + gamma * not_done[:, None] * next_q
+    if isinstance(gamma, tuple):
+        raise ValueError(f"per-branch discounts {gamma} need split branch rewards")
     return (rewards + gamma * not_done * next_q.mean(dim=1))[:, None]
 
 

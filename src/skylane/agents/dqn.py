@@ -265,7 +265,7 @@ class Learner:
             next_q = gather_branches(evaluator, next_actions)
             split = self.agent.dqn.branch_rewards == "split"
             rewards = branch_rewards(batch.r_tran, batch.r_comm, split)
-            return branching_target(rewards, batch.terminated, next_q, self.agent.dqn.gamma, split)
+            return branching_target(rewards, batch.terminated, next_q, self.agent.dqn.discount(), split)
 
     def loss(self, batch: Batch) -> torch.Tensor:
         """The per-branch TD loss of a batch, averaged over branches (differentiable w.r.t. the online

@@ -164,7 +164,7 @@ def _head_max(
     r_tran: np.ndarray,
     r_comm: np.ndarray,
     terminated: np.ndarray,
-    gamma: np.float32,
+    gammas: np.ndarray,
     n_tran: int,
     n_comm: int,
     joint: bool,
@@ -180,7 +180,8 @@ def _head_max(
     outputs and the evaluation net's s' (``eval_out``; BDQN passes ``next_out``), Eq. 16's target, the loss gradient
     and d loss / d output (as :func:`_loss_gradient` and :func:`_head_gradient`), in float32 with torch's operation
     order, so that every number is the torch path's. ``actions``: the branch sub-actions [B, D]
-    (``ActionLayout.to_branches``). Writes ``d_out`` [B, n_out], ``q_taken`` and ``target`` [B, D] (for the loss
+    (``ActionLayout.to_branches``); ``gammas``: each branch's discount [D] (equal unless ``agent.dqn.branch_gammas``
+    sets them). Writes ``d_out`` [B, n_out], ``q_taken`` and ``target`` [B, D] (for the loss
     value)."""
     n = out.shape[0]
     n_branches, width = index.shape
@@ -197,10 +198,10 @@ def _head_max(
             next_q = _q(eval_out, b, d, a_next, n_values, index, _max_baseline(eval_out, b, d, index, valid))
             if split:
                 reward = r_tran[b] if d == 0 else r_comm[b]
-                target[b, d] = reward + (gamma * not_done) * next_q
+                target[b, d] = reward + (gammas[d] * not_done) * next_q
             next_sum += next_q
         if not split:
-            y = (r_tran[b] + r_comm[b]) + (gamma * not_done) * (next_sum / np.float32(n_branches))
+            y = (r_tran[b] + r_comm[b]) + (gammas[0] * not_done) * (next_sum / np.float32(n_branches))
             target[b, :] = y
         _branch_mask(mask, b, n_tran, n_comm, joint, valid)
         for d in range(n_branches):
@@ -258,11 +259,17 @@ def _head_torch(
     split = dqn.branch_rewards == "split"
     rewards = branch_rewards(batch.r_tran, batch.r_comm, split)
     next_q = gather_branches(q[(len(rows) - 1) * n :], next_actions)
-    target = branching_target(rewards, batch.terminated, next_q, dqn.gamma, split)
+    target = branching_target(rewards, batch.terminated, next_q, dqn.discount(), split)
     actions = learner.layout.to_branches(batch.actions)
     q_taken = gather_branches(q[:n], actions)
     g = _loss_gradient(q_taken, target, dqn.loss, batch_size)
     return _head_gradient(net, advantage[:n], masks[:n], actions, g, dqn.dueling), q_taken, target
+
+
+def _gammas(dqn, n_branches: int) -> np.ndarray:
+    """Eq. 16's discount of each branch, float32 [n_branches], as the compiled head reads it."""
+    gamma = dqn.discount()
+    return np.asarray(gamma if isinstance(gamma, tuple) else (gamma,) * n_branches, dtype=np.float32)
 
 
 def _head_cpu(
@@ -280,7 +287,7 @@ def _head_cpu(
     _head_max(
         out.numpy(), next_out.numpy(), (next_out if eval_out is None else eval_out).numpy(),
         batch.mask.numpy(), batch.next_mask.numpy(), layout.to_branches(batch.actions).numpy(), batch.r_tran.numpy(),
-        batch.r_comm.numpy(), batch.terminated.numpy(), np.float32(dqn.gamma), layout.action_dims[0],
+        batch.r_comm.numpy(), batch.terminated.numpy(), _gammas(dqn, net.advantage_index.shape[0]), layout.action_dims[0],
         layout.action_dims[1], layout.joint, net.n_values, net.advantage_index.numpy(),
         dqn.branch_rewards == "split", dqn.loss == "huber", d_out.numpy(), q_taken.numpy(), target.numpy(),
     )  # fmt: skip

@@ -10,6 +10,9 @@ the BS loads (``load``) and the serving BSs (``serving``).
 - ``max-sir``: the strongest vacant candidate (strongest cell);
 - ``a3``: 3GPP event A3: hand over to the strongest candidate only when it beats the serving cell by the hysteresis
   (3 dB) for ``time_to_trigger`` consecutive slots (1);
+- ``myopic``: the vacant candidate with the highest present-slot reward of Eq. 14, w3 R~ (1 - min(1, H / t)), counting
+  the handover choosing it would make: the causal rule the oracle's receding-horizon planner is with no foresight
+  (skylane.oracle.lookahead_comm_return, horizon 0);
 - ``sticky``: stay on the serving BS while it is a candidate, else the strongest vacant one (the fewest handovers a
   memoryless rule can make);
 - ``greedy-wr``: always candidate 0, the best weighted rate of Eq. 11;
@@ -30,12 +33,14 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from skylane.association.candidates import NO_BS
+from skylane.config import SkylaneConfig
+from skylane.radio import normalised_rate
 from skylane.registry import POLICIES, TRANSPORTS
 
 if TYPE_CHECKING:
     from skylane.env.core import CoreState
 
-__all__ = ["POLICIES", "TRANSPORTS", "A3Policy", "RulePolicy", "make_policy", "split_name"]
+__all__ = ["POLICIES", "TRANSPORTS", "A3Policy", "MyopicPolicy", "RulePolicy", "make_policy", "split_name"]
 
 IDLE = 1  # highway-env's DiscreteMetaAction IDLE
 
@@ -165,6 +170,26 @@ class A3Policy(RulePolicy):
         return choice
 
 
+@dataclass
+class MyopicPolicy(RulePolicy):
+    """The vacant candidate that earns the most in the present slot under Eq. 14 (its normalised rate times
+    1 - min(1, H / t), with H the UAV's handovers after this slot's choice and t the slot), so a handover is taken
+    when its rate gain outweighs the handover probability it adds now, and never for its future."""
+
+    association: str = "myopic"
+    sir_ref_db: float = 5.0
+
+    def comm(self, state: CoreState, mask: np.ndarray, quota: int) -> np.ndarray:
+        vacant = _vacant(state, quota)
+        rate = normalised_rate(
+            np.where(vacant, _candidate_values(state, state.sir_db), -np.inf), self.sir_ref_db
+        )
+        switch = (state.serving[..., None] != NO_BS) & (state.cand != state.serving[..., None])
+        handovers = state.book.handovers[..., None] + switch
+        slot = (state.slot + 1)[:, None, None]  # the env counts the slot before it computes xi
+        return _best_slot(rate * (1.0 - np.minimum(1.0, handovers / slot)), vacant)
+
+
 _ASSOCIATION = {
     "sdb": nearest_vacant,
     "max-sir": strongest_vacant,
@@ -172,6 +197,7 @@ _ASSOCIATION = {
     "sticky": sticky,
     "random": None,
     "a3": None,
+    "myopic": None,
 }
 
 if set(_ASSOCIATION) != set(POLICIES):  # pragma: no cover - a registry entry without its rule, or the reverse
@@ -201,4 +227,7 @@ def make_policy(name: str, config=None, seed: int = 0, transport: str | None = N
     transport = transport or named or ("random" if rule == "random" else "autopilot")
     if rule == "a3":
         return A3Policy(transport=transport, seed=seed)
+    if rule == "myopic":
+        ref = (config or SkylaneConfig()).reward.sir_ref_db
+        return MyopicPolicy(transport=transport, seed=seed, sir_ref_db=ref)
     return RulePolicy(rule, transport=transport, seed=seed)
