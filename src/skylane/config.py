@@ -281,10 +281,25 @@ class ObservationConfig(_Section):
         doc="0: each candidate row's third entry is Q_i / Q_max (the paper; 1 with one quota); > 0: it is the "
         "candidate's SIR change since the previous slot instead, +-this many dB mapped to [-1, 1]",
     )
+    sir_forecast_s: float = param(
+        0.0,
+        lo=0.0,
+        hi=60.0,
+        option=True,
+        doc="0: the SIR-change entry of sir_trend_db looks back one slot; > 0: it looks ahead, the candidate's SIR "
+        "predicted this many seconds ahead at the UAV's present velocity on the mean channel (a radio map of the "
+        "BS layout) minus its SIR now (needs sir_trend_db > 0, its scale)",
+    )
 
     def _check(self) -> None:
         if not self.sir_range_db[0] < self.sir_range_db[1]:
             raise ConfigError("sir_range_db", list(self.sir_range_db), "[lo, hi] with lo < hi")
+        if self.sir_forecast_s > 0.0 and self.sir_trend_db <= 0.0:
+            raise ConfigError(
+                "sir_forecast_s",
+                self.sir_forecast_s,
+                "0 unless sir_trend_db > 0 (the scale of the entry it fills)",
+            )
 
 
 @dataclass(frozen=True)

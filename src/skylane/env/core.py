@@ -264,16 +264,30 @@ def _observe_envs(envs, flying, f, b, z, cos_h, sin_h, bs_xy, row_coef, los_u, s
 
     xi = np.empty((n, n_uavs))
     _ho_probability(handovers, slot, xi)
-    centre_y, y_scale, x_range, v_range, quota, sir_lo, sir_hi, vehicles_count, trend_db = view
-    # the state still holds the previous slot's SIR (observation.sir_trend_db); none before an episode's first slot
-    before = np.full((n, n_uavs, n_bs) if trend_db > 0.0 else (0, 0, 0), np.nan)
-    if trend_db > 0.0:
+    centre_y, y_scale, x_range, v_range, quota, sir_lo, sir_hi, vehicles_count, trend_db, forecast_s = view
+    # the SIR change of observation.sir_trend_db: since the previous slot, whose SIR the state still holds (none
+    # before an episode's first slot), or, with observation.sir_forecast_s, to the SIR forecast_s ahead at the
+    # UAV's present velocity on the mean channel (no draws: a radio map knows the mean, not the fading)
+    change = np.full((n, n_uavs, n_bs) if trend_db > 0.0 else (0, 0, 0), np.nan)
+    if trend_db > 0.0 and forecast_s > 0.0:
+        ahead, xyz_ahead = np.empty((5, rows, n_bs)), xyz.copy()
+        for j in range(n):
+            for k in range(n_uavs):
+                r = j * n_uavs + k
+                xyz_ahead[0, r] += vx[j, k] * forecast_s
+                xyz_ahead[1, r] += vy[j, k] * forecast_s
+        no_draws = np.empty((0, 0))
+        link_budget_kernel(bs_xy, h_bs, xyz_ahead, row_env, row_coef, fspl_a, los_floor, nlos_floor, excess, eta_los,
+                           eta_nlos, no_draws, no_draws, tx, n_el, sin_tilt, noise_mw, bw, consts,
+                           ahead[0], ahead[1], ahead[2], ahead[3], ahead[4])  # fmt: skip
+        change[:] = ahead[3].reshape((n, n_uavs, n_bs)) - sir
+    elif trend_db > 0.0:
         for j in range(n):
             if slot[j] > 0:
-                before[j] = sir_all[envs[j]]
+                change[j] = sir[j] - sir_all[envs[j]]
     obs = np.empty((n, n_uavs, obs_all.shape[2]), dtype=np.float32)
     build_observations(x, y, vx, vy, active, flying, n_uavs, centre_y, y_scale, x_range, v_range, cand, sir, load,
-                       quota, serving, xi, sir_lo, sir_hi, vehicles_count, trend_db, before, obs)  # fmt: skip
+                       quota, serving, xi, sir_lo, sir_hi, vehicles_count, trend_db, change, obs)  # fmt: skip
     for j in range(n):
         e = envs[j]
         d3d_all[e], sir_all[e], rate_all[e] = d3d[j], sir[j], rate[j]
@@ -703,7 +717,7 @@ def _observe_statics(config: SkylaneConfig, radio_params: RadioParams) -> tuple[
         (float(assoc.d_th_m), float(assoc.gamma_th_db), float(assoc.exit_hysteresis_db), float(assoc.ho_penalty),
          CANDIDATE_ORDERS.index(assoc.candidate_order)),
         (hw.center_y_m, hw.lanes_count * hw.lane_width_m, ob.x_range_m, ob.v_range, float(assoc.quota),
-         ob.sir_range_db[0], ob.sir_range_db[1], ob.vehicles_count, float(ob.sir_trend_db)),
+         ob.sir_range_db[0], ob.sir_range_db[1], ob.vehicles_count, float(ob.sir_trend_db), float(ob.sir_forecast_s)),
     )  # fmt: skip
 
 

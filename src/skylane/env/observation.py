@@ -10,7 +10,8 @@ Layout of one UAV's float32 vector (``obs_dim = 5 V + 5 n_rf + 3``):
   SIR maps ``sir_range_db`` to [-1, 1]; one quota for every BS, so Q_i / Q_max is 1 for a valid slot. With the
   option ``observation.sir_trend_db`` > 0 that constant entry carries the candidate's SIR change since the previous
   slot instead (+-sir_trend_db mapped to [-1, 1]; 0 in an episode's first slot), which tells a lasting gain from
-  the antenna pattern's ripple;
+  the antenna pattern's ripple; with ``observation.sir_forecast_s`` > 0 it is the change ahead instead: the SIR
+  predicted that many seconds on at the UAV's present velocity (the mean channel, a radio map) minus the SIR now;
 - [feasible BSs / n_rf, xi_k, connected].
 
 A UAV that is not flying (collided, or its episode over) observes zeros.
@@ -54,11 +55,11 @@ def _clip1(v):
 @nb.njit(cache=True)
 def build_observations(
     x, y, vx, vy, active, flying, n_uavs, centre_y, y_scale, x_range, v_range,
-    cand, sir_db, load, quota, serving, xi, sir_lo, sir_hi, vehicles_count, trend_db, sir_before, out,
+    cand, sir_db, load, quota, serving, xi, sir_lo, sir_hi, vehicles_count, trend_db, sir_change, out,
 ):  # fmt: skip
     """Fill ``out`` [E, U, obs_dim] (see the module docstring). x..active cover all vehicles [E, n_vehicles].
-    ``trend_db`` > 0: the SIR trend against ``sir_before`` [E, U, B] (the previous slot's SIR; NaN in an episode's
-    first slot, which observes no change)."""
+    ``trend_db`` > 0: the SIR change ``sir_change`` [E, U, B] of each link, dB (since the previous slot, NaN in an
+    episode's first slot, which observes no change; or to the forecast of ``observation.sir_forecast_s``)."""
     n_envs, n_veh = x.shape
     n_rf = cand.shape[2]
     kin = KINEMATIC_FEATURES * vehicles_count
@@ -98,7 +99,7 @@ def build_observations(
                 o[b] = 1.0
                 o[b + 1] = _clip1(2.0 * (sir_db[e, k, i] - sir_lo) / (sir_hi - sir_lo) - 1.0)
                 if trend_db > 0.0:
-                    change = sir_db[e, k, i] - sir_before[e, k, i]
+                    change = sir_change[e, k, i]
                     o[b + 2] = 0.0 if np.isnan(change) else _clip1(change / trend_db)
                 else:
                     o[b + 2] = 1.0
