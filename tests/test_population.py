@@ -207,6 +207,10 @@ def test_a_failing_population_runs_its_cells_alone(tmp_path):
     outcomes = execute_job(job)
     assert [o.key for o in outcomes] == [c.key for c in cells] and all(o.ok for o in outcomes)
     assert [o.eval_rows for o in outcomes] == [list(fake_run(c, Path(tmp_path)).eval_rows) for c in cells]
+    # what went wrong with the population is kept with each cell, though the cells then succeeded
+    for outcome in outcomes:
+        assert outcome.summary["population_error"] == "RuntimeError: out of GPU memory"
+        assert b"Traceback" in outcome.files["population_error.txt"]
 
 
 def test_skylane_sweep_population_on_the_command_line(tmp_path):

@@ -176,9 +176,14 @@ def job_cells(job: Job) -> tuple[Cell, ...]:
     return job.cells if isinstance(job, PopulationJob) else (job[0],)
 
 
+POPULATION_ERROR_FILE = "population_error.txt"
+
+
 def execute_job(job: Job) -> list[CellOutcome]:
     """:func:`execute_cell` for one cell; for a population, one outcome per cell. A population that raises is run
-    again cell by cell (each resuming from its checkpoint), so that a bad cell fails alone."""
+    again cell by cell (each resuming from its checkpoint), so that a bad cell fails alone; each of its cells then
+    records the population's error (``population_error`` in its summary, the traceback in
+    ``POPULATION_ERROR_FILE`` beside its result)."""
     if not isinstance(job, PopulationJob):
         return [execute_cell(*job)]
     start = time.perf_counter()
@@ -186,8 +191,15 @@ def execute_job(job: Job) -> list[CellOutcome]:
         for work_dir in job.work_dirs:
             Path(work_dir).mkdir(parents=True, exist_ok=True)
         runs = job.run_population(job.cells, [Path(d) for d in job.work_dirs])
-    except Exception:
-        return [execute_cell(c, d, job.run_cell) for c, d in zip(job.cells, job.work_dirs, strict=True)]
+    except Exception as err:
+        # the cells run alone; each records why its population did not (the cause may be the population's, not
+        # the cell's, so a cell that then succeeds must not hide it)
+        error = traceback.format_exc()
+        outcomes = [execute_cell(c, d, job.run_cell) for c, d in zip(job.cells, job.work_dirs, strict=True)]
+        for outcome in outcomes:
+            outcome.summary["population_error"] = f"{type(err).__name__}: {err}"
+            outcome.files[POPULATION_ERROR_FILE] = error.encode()
+        return outcomes
     wall = time.perf_counter() - start
     return [_finished(cell, run, wall) for cell, run in zip(job.cells, runs, strict=True)]
 
