@@ -299,3 +299,43 @@ def test_an_overflowing_scenario_is_marked_as_an_upper_bound():
     result = evaluate(cfg, make_policy("sdb"), 2, seed=0)
     assert result.summary["oracle_exact"] is False
     assert all(row["comm_return"] <= row["comm_oracle"] * (1 + 1e-6) + 1e-6 for row in result.rows)
+
+
+# ------------------------------------------------------------------------------------------- the ceiling tools
+def _tool(name):
+    import importlib.util
+    from pathlib import Path
+
+    path = Path(__file__).parents[1] / "tools" / f"{name}.py"
+    spec = importlib.util.spec_from_file_location(name, path)
+    tool = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(tool)
+    return tool
+
+
+def test_the_ceiling_tools_agree_with_each_other_and_the_oracle():
+    # on the study's episodes: the myopic rule flown in the env (tools/rule_ceiling.py) earns the planner's h = 0
+    # (tools/foresight.py), and the planner that sees the whole episode earns the optimum
+    rules = dict(_tool("rule_ceiling").rules([3.0], [1]))
+    flown = _tool("rule_ceiling").measure(15, 1, 3, rules["myopic@vmax"])
+    planned = _tool("foresight").measure(15, 1, 3, [0, 2, 39])
+    assert flown["comm_optimality"] == pytest.approx(planned["optimality_h0"], rel=1e-6)  # float32 rewards
+    assert flown["ho_rate"] == pytest.approx(planned["ho_rate_h0"], abs=1e-12)
+    assert planned["optimality_h39"] == pytest.approx(1.0, abs=1e-12)
+    assert planned["optimality_h0"] < planned["optimality_h2"] < 1.0
+
+
+def test_the_comm_q_diagnosis_scores_candidates_as_the_myopic_rule_does():
+    tool = _tool("diagnose_comm_q")
+    cfg = with_overrides(SkylaneConfig(), {"bs.n_bs": 15, "episode.duration": 12})
+    core = AerialHighwayCore(cfg, n_envs=3)
+    rule = make_policy("myopic", cfg)
+    obs, mask = core.reset(5)
+    for _ in range(10):
+        reward = tool.present_reward(core.state, cfg)
+        choice = rule.comm(core.state, mask, cfg.association.quota)
+        has = (core.cand >= 0).any(-1) & core.flying
+        best = np.nanargmax(np.where(core.cand >= 0, reward, -np.inf), axis=2)
+        assert (choice[has] == best[has]).all()  # n_uavs <= quota: every candidate is vacant
+        res = core.step(*rule.act(core, obs, mask))
+        obs, mask = res.obs, res.mask

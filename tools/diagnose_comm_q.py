@@ -1,0 +1,90 @@
+"""How precise is a myopic comm branch? Its Q-values against the rewards they estimate, and against the margins that
+decide.
+
+With ``agent.dqn.branch_gammas = [g, 0]`` the comm branch learns the present slot's reward alone, so its Q-value of
+candidate i should be that reward: w3 R~(SIR_i) (1 - min(1, H_i / t)) under the cumulative handover cost (Eq. 14),
+with H_i counting the handover that choosing i makes (the myopic rule's score, skylane.baselines.MyopicPolicy). On
+evaluation episodes flown by the trained policy this prints, over the UAV-slots with at least two candidates, the
+error of Q (and of Q_i - Q_stay, what a handover decision reads) against that reward, the true margin between the
+best and the second-best candidate, and how often the branch's best candidate is not the reward's.
+
+    python tools/diagnose_comm_q.py POLICY_OR_CHECKPOINT [--episodes 32] [--seed 7]
+"""
+
+from __future__ import annotations
+
+import argparse
+
+import numpy as np
+import torch
+
+from skylane.agents import load_policy
+from skylane.agents.evaluation import evaluation_seed
+from skylane.env.core import AerialHighwayCore
+from skylane.radio import normalised_rate
+
+
+def present_reward(state, config) -> np.ndarray:
+    """[E, U, K] Eq. 14's reward of choosing each candidate now (the myopic rule's score; padding: NaN)."""
+    sir = np.take_along_axis(state.sir_db, np.maximum(state.cand, 0), axis=2)
+    switch = (state.serving[..., None] >= 0) & (state.cand != state.serving[..., None])
+    handovers = state.book.handovers[..., None] + switch
+    xi = np.minimum(1.0, handovers / (state.slot + 1)[:, None, None])
+    r = config.reward.w3 * normalised_rate(sir, config.reward.sir_ref_db) * (1.0 - xi)
+    return np.where(state.cand >= 0, r, np.nan)
+
+
+def diagnose(agent, episodes: int, seed: int) -> dict[str, float]:
+    config, learner = agent.config, agent.learner
+    if config.reward.handover_cost != "cumulative" or tuple(config.agent.dqn.branch_gammas)[1:] != (0.0,):
+        raise SystemExit(
+            "the policy's comm branch is not myopic under Eq. 14 (branch_gammas [g, 0], cumulative)"
+        )
+    core = AerialHighwayCore(config, episodes, autoreset=False)
+    obs, mask = core.reset(evaluation_seed(seed, 0))
+    K = config.association.n_rf
+    error, step_error, margin, wrong = [], [], [], []
+    while core.flying.any():
+        state = core.state
+        with torch.no_grad():
+            flat = torch.from_numpy(obs.reshape(-1, obs.shape[-1]))
+            masks = learner.layout.branch_masks(torch.from_numpy(mask.reshape(-1, mask.shape[-1])))
+            q = learner.q_values(learner.online, flat, masks)[:, 1].numpy()
+        q = q.reshape(*obs.shape[:2], -1)[..., :K]
+        r = present_reward(state, config)
+        valid = state.cand >= 0
+        for e, k in zip(*np.nonzero(core.flying & (valid.sum(-1) >= 2)), strict=True):
+            v = valid[e, k]
+            error.extend(np.abs(q[e, k][v] - r[e, k][v]))
+            stay = np.flatnonzero(v & (state.cand[e, k] == state.serving[e, k]))
+            if len(stay):
+                j = stay[0]
+                step_error.extend(np.abs((q[e, k] - q[e, k, j]) - (r[e, k] - r[e, k, j]))[v])
+            top = np.sort(r[e, k][v])[::-1]
+            margin.append(top[0] - top[1])
+            wrong.append(np.argmax(q[e, k][v]) != np.argmax(r[e, k][v]))
+        res = core.step(*agent.act(core, obs, mask))
+        obs, mask = res.obs, res.mask
+    return {
+        "|Q - r| median": float(np.median(error)),
+        "|Q - r| p90": float(np.quantile(error, 0.9)),
+        "|dQ - dr| vs staying, median": float(np.median(step_error)),
+        "|dQ - dr| vs staying, p90": float(np.quantile(step_error, 0.9)),
+        "true margin best - 2nd, median": float(np.median(margin)),
+        "wrong best candidate": float(np.mean(wrong)),
+        "UAV-slots": float(len(wrong)),
+    }
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("policy", help="a skylane policy.pt or training checkpoint.pt")
+    parser.add_argument("--episodes", type=int, default=32, help="evaluation episodes (env copies)")
+    parser.add_argument("--seed", type=int, default=7, help="evaluation seed")
+    args = parser.parse_args()
+    for name, value in diagnose(load_policy(args.policy), args.episodes, args.seed).items():
+        print(f"{name}: {value:.4g}")
+
+
+if __name__ == "__main__":
+    main()
