@@ -173,6 +173,19 @@ def test_sir_forecast_is_the_next_slots_sir_where_the_uav_keeps_its_velocity():
         _cfg(**{"observation.sir_forecast_s": 1.0})  # no scale for the entry
 
 
+def test_comm_scale_scales_the_learners_comm_reward_and_nothing_else():
+    plain, scaled = _cfg(), _cfg(**{"reward.comm_scale": 10.0})
+    policy = make_policy("greedy-wr")
+    for (_, _, a), (_, _, b) in zip(_fly(plain, policy), _fly(scaled, policy), strict=True):
+        np.testing.assert_array_equal(b.r_comm, a.r_comm * np.float32(10.0))
+        np.testing.assert_array_equal(b.r_tran, a.r_tran)
+        np.testing.assert_array_equal(b.obs, a.obs)
+        assert b.episodes == a.episodes  # the metrics count Eq. 14 as it is
+    assert any(a.episodes for _, _, a in _fly(plain, policy))  # episodes did end in the comparison
+    with pytest.raises(ConfigError, match="comm_scale"):
+        _cfg(**{"reward.comm_scale": 0.0})
+
+
 # ------------------------------------------------------------------------------------------ reward.handover_cost
 def test_per_event_cost_changes_the_learners_reward_only():
     plain, event = _cfg(), _cfg(**{"reward.handover_cost": "per_event", "reward.handover_penalty": 0.5})

@@ -6,7 +6,8 @@ candidate i should be that reward: w3 R~(SIR_i) (1 - min(1, H_i / t)) under the 
 with H_i counting the handover that choosing i makes (the myopic rule's score, skylane.baselines.MyopicPolicy). On
 evaluation episodes flown by the trained policy this prints, over the UAV-slots with at least two candidates, the
 error of Q (and of Q_i - Q_stay, what a handover decision reads) against that reward, the true margin between the
-best and the second-best candidate, and how often the branch's best candidate is not the reward's.
+best and the second-best candidate, and how often the branch's best candidate is not the reward's. Q-values are read
+in Eq. 14's units (divided by ``reward.comm_scale``).
 
     python tools/diagnose_comm_q.py POLICY_OR_CHECKPOINT [--episodes 32] [--seed 7]
 """
@@ -50,7 +51,7 @@ def diagnose(agent, episodes: int, seed: int) -> dict[str, float]:
             flat = torch.from_numpy(obs.reshape(-1, obs.shape[-1]))
             masks = learner.layout.branch_masks(torch.from_numpy(mask.reshape(-1, mask.shape[-1])))
             q = learner.q_values(learner.online, flat, masks)[:, 1].numpy()
-        q = q.reshape(*obs.shape[:2], -1)[..., :K]
+        q = q.reshape(*obs.shape[:2], -1)[..., :K] / config.reward.comm_scale  # in Eq. 14's units
         r = present_reward(state, config)
         valid = state.cand >= 0
         for e, k in zip(*np.nonzero(core.flying & (valid.sum(-1) >= 2)), strict=True):

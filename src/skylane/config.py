@@ -238,6 +238,14 @@ class RewardConfig(_Section):
         "(R~ (1 - c eta), c = handover_penalty, only in the slot of a handover); metrics always use Eq. 14",
     )
     handover_penalty: float = param(0.5, lo=0.0, hi=1.0, option=True, doc="c of handover_cost = 'per_event'")
+    comm_scale: float = param(
+        1.0,
+        lo=0.0,
+        lo_open=True,
+        hi=100.0,
+        option=True,
+        doc="the learner's r_comm (the env's reward, of handover_cost's form) times this; metrics always use Eq. 14",
+    )
 
     def _check(self) -> None:
         if self.w1 + self.w2 <= 0:

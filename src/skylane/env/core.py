@@ -608,6 +608,8 @@ class AerialHighwayCore:
         if cfg.reward.handover_cost != "cumulative":  # the learner's own form (Eq. 14 is r_eq14 already)
             slot = CommSlot(norm_rate, connected, handover, xi)
             r_comm = np.where(acted, learner_comm_reward(slot, cfg.reward), 0.0)
+        if cfg.reward.comm_scale != 1.0:  # the learner's scale (the metrics above count Eq. 14 as it is)
+            r_comm = r_comm * np.asarray(cfg.reward.comm_scale, dtype=r_comm.dtype)
         terminated = collided
 
         # 5. link budget, candidates and observation at the new positions, of the UAVs still in the air
