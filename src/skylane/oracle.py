@@ -81,7 +81,7 @@ def _prune(value, n_h, K):
 
 
 @nb.njit(cache=True)
-def _best_kernel(cand, gain, flying, best, handovers, seq):
+def _best_kernel(cand, gain, flying, factor, best, handovers, seq):
     """The dynamic programme of the module docstring for every (env copy, UAV).
 
     State s at slot t: 0..K-1 = served by candidate s of slot t, K = not served (before the first slot, after an
@@ -98,10 +98,6 @@ def _best_kernel(cand, gain, flying, best, handovers, seq):
     nxt = np.empty((S, T + 1))
     back = np.empty((T, S, T + 1), dtype=np.int16)  # < 2 (K + 1) <= 130: small, so it stays in L1
     same = np.empty(K, dtype=np.int64)
-    factor = np.empty((T, T + 1))  # Eq. 14's 1 - min(1, h / t) of slot t + 1 with h handovers
-    for t in range(T):
-        for h in range(T + 1):
-            factor[t, h] = 1.0 - min(1.0, h / (t + 1.0))
     for e in range(E):
         for u in range(U):
             value[:] = _NEG
@@ -179,7 +175,9 @@ def _best_kernel(cand, gain, flying, best, handovers, seq):
                     s = p
 
 
-def _solve(cand, sir_db, flying, sir_ref_db, w3):
+def _inputs(cand, sir_db, flying, sir_ref_db, w3):
+    """The kernels' inputs: cand and flying contiguous, each candidate's Eq. 14 gain w3 R~ (0 where none), and
+    Eq. 14's handover factor 1 - min(1, h / t) of slot t + 1 with h handovers, [T, T + 1]."""
     cand = np.ascontiguousarray(cand, dtype=np.int64)
     sir_db = np.asarray(sir_db, dtype=np.float64)
     flying = np.ascontiguousarray(flying, dtype=np.bool_)
@@ -187,12 +185,19 @@ def _solve(cand, sir_db, flying, sir_ref_db, w3):
     valid = (cand != NO_BS) & flying[..., None]
     gain = np.zeros(cand.shape)
     gain[valid] = w3 * normalised_rate(sir_db[valid], sir_ref_db)
+    T = cand.shape[0]
+    factor = 1.0 - np.minimum(1.0, np.arange(T + 1)[None, :] / (np.arange(T)[:, None] + 1.0))
+    return cand, flying, gain, factor
+
+
+def _solve(cand, sir_db, flying, sir_ref_db, w3):
+    cand, flying, gain, factor = _inputs(cand, sir_db, flying, sir_ref_db, w3)
     T, E, U, _ = cand.shape
     best = np.zeros((E, U))
     handovers = np.zeros((E, U), dtype=np.int64)
     seq = np.full((T, E, U), NO_BS, dtype=np.int64)
     if T:
-        _best_kernel(cand, gain, flying, best, handovers, seq)
+        _best_kernel(cand, gain, flying, factor, best, handovers, seq)
     return best, handovers, seq
 
 
@@ -373,18 +378,9 @@ def lookahead_comm_return(
     """
     if horizon < 0:
         raise ValueError(f"horizon = {horizon} is invalid: allowed >= 0")
-    cand = np.ascontiguousarray(cand, dtype=np.int64)
-    sir_db = np.asarray(sir_db, dtype=np.float64)
-    flying = np.ascontiguousarray(flying, dtype=np.bool_)
-    _check(cand, flying, sir_db)
-    valid = (cand != NO_BS) & flying[..., None]
-    gain = np.zeros(cand.shape)
-    gain[valid] = w3 * normalised_rate(sir_db[valid], sir_ref_db)
+    cand, flying, gain, factor = _inputs(cand, sir_db, flying, sir_ref_db, w3)
     T, E, U, _ = cand.shape
     horizon = min(horizon, max(T - 1, 0))
-    factor = np.empty((max(T, 1), T + 1))  # Eq. 14's 1 - min(1, h / t) of slot t + 1 with h handovers
-    for t in range(T):
-        factor[t] = 1.0 - np.minimum(1.0, np.arange(T + 1) / (t + 1.0))
     out = np.zeros((E, U))
     handovers = np.zeros((E, U), dtype=np.int64)
     if T:
