@@ -21,18 +21,13 @@ import torch
 
 from skylane.agents import load_policy
 from skylane.agents.evaluation import evaluation_seed
+from skylane.baselines import myopic_score
 from skylane.env.core import AerialHighwayCore
-from skylane.radio import normalised_rate
 
 
 def present_reward(state, config) -> np.ndarray:
     """[E, U, K] Eq. 14's reward of choosing each candidate now (the myopic rule's score; padding: NaN)."""
-    sir = np.take_along_axis(state.sir_db, np.maximum(state.cand, 0), axis=2)
-    switch = (state.serving[..., None] >= 0) & (state.cand != state.serving[..., None])
-    handovers = state.book.handovers[..., None] + switch
-    xi = np.minimum(1.0, handovers / (state.slot + 1)[:, None, None])
-    r = config.reward.w3 * normalised_rate(sir, config.reward.sir_ref_db) * (1.0 - xi)
-    return np.where(state.cand >= 0, r, np.nan)
+    return config.reward.w3 * myopic_score(state, config.reward.sir_ref_db)
 
 
 def diagnose(agent, episodes: int, seed: int) -> dict[str, float]:

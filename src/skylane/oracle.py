@@ -45,6 +45,16 @@ def _check(cand: np.ndarray, flying: np.ndarray, sir_db: np.ndarray | None = Non
 
 
 @nb.njit(cache=True)
+def _served(cand, flying, t, e, u):
+    """UAV (e, u) can be served in slot t: it is flying and has a candidate (else the slot is an outage)."""
+    if flying[t, e, u]:
+        for i in range(cand.shape[3]):
+            if cand[t, e, u, i] != NO_BS:
+                return True
+    return False
+
+
+@nb.njit(cache=True)
 def _same_slot(cand_prev, b):
     """Index of BS ``b`` in the previous slot's candidate list (-1: it was not a candidate)."""
     for j in range(cand_prev.shape[0]):
@@ -108,11 +118,7 @@ def _best_kernel(cand, gain, flying, factor, best, handovers, seq):
                 for s in range(S):
                     for h in range(n_h + 1):  # n_h itself too: the next slot may read one h further
                         nxt[s, h] = _NEG
-                served = False
-                if flying[t, e, u]:
-                    for i in range(K):
-                        if cand[t, e, u, i] != NO_BS:
-                            served = True
+                served = _served(cand, flying, t, e, u)
                 if not served:  # an outage (or out of the airspace): the serving BS is lost, H unchanged
                     for h in range(n_h):
                         for s in range(S):
@@ -234,11 +240,7 @@ def _fewest_kernel(cand, flying, out):
             cost[K] = 0
             for t in range(T):
                 nxt[:] = big
-                served = False
-                if flying[t, e, u]:
-                    for i in range(K):
-                        if cand[t, e, u, i] != NO_BS:
-                            served = True
+                served = _served(cand, flying, t, e, u)
                 if not served:
                     nxt[K] = cost.min()
                 else:
@@ -294,11 +296,7 @@ def _lookahead_kernel(cand, gain, flying, horizon, factor, out, handovers):
         for u in range(U):
             b, H, total = NO_BS, 0, 0.0
             for t in range(T):
-                served = False
-                if flying[t, e, u]:
-                    for i in range(K):
-                        if cand[t, e, u, i] != NO_BS:
-                            served = True
+                served = _served(cand, flying, t, e, u)
                 if not served:  # an outage: the serving BS is lost, H unchanged, no reward
                     b = NO_BS
                     continue
@@ -314,11 +312,7 @@ def _lookahead_kernel(cand, gain, flying, horizon, factor, out, handovers):
                 for w in range(t + 1, end):
                     nxt[:] = _NEG
                     n_dh = w - t + 2  # dh after slot w: at most w - t + 1 (a handover in every window slot)
-                    any_cand = False
-                    if flying[w, e, u]:
-                        for i in range(K):
-                            if cand[w, e, u, i] != NO_BS:
-                                any_cand = True
+                    any_cand = _served(cand, flying, w, e, u)
                     for dh in range(n_dh):
                         if not any_cand:
                             for s in range(S):

@@ -40,7 +40,16 @@ from skylane.registry import POLICIES, TRANSPORTS
 if TYPE_CHECKING:
     from skylane.env.core import CoreState
 
-__all__ = ["POLICIES", "TRANSPORTS", "A3Policy", "MyopicPolicy", "RulePolicy", "make_policy", "split_name"]
+__all__ = [
+    "POLICIES",
+    "TRANSPORTS",
+    "A3Policy",
+    "MyopicPolicy",
+    "RulePolicy",
+    "make_policy",
+    "myopic_score",
+    "split_name",
+]
 
 IDLE = 1  # highway-env's DiscreteMetaAction IDLE
 
@@ -180,14 +189,17 @@ class MyopicPolicy(RulePolicy):
     sir_ref_db: float = 5.0
 
     def comm(self, state: CoreState, mask: np.ndarray, quota: int) -> np.ndarray:
-        vacant = _vacant(state, quota)
-        rate = normalised_rate(
-            np.where(vacant, _candidate_values(state, state.sir_db), -np.inf), self.sir_ref_db
-        )
-        switch = (state.serving[..., None] != NO_BS) & (state.cand != state.serving[..., None])
-        handovers = state.book.handovers[..., None] + switch
-        slot = (state.slot + 1)[:, None, None]  # the env counts the slot before it computes xi
-        return _best_slot(rate * (1.0 - np.minimum(1.0, handovers / slot)), vacant)
+        return _best_slot(myopic_score(state, self.sir_ref_db), _vacant(state, quota))
+
+
+def myopic_score(state: CoreState, sir_ref_db: float) -> np.ndarray:
+    """[E, U, n_rf] each candidate's present-slot Eq. 14 reward over w3, R~(SIR) (1 - min(1, H / t)), with H the
+    UAV's handovers after choosing it (NaN at padding): what the myopic rule maximises."""
+    rate = normalised_rate(_candidate_values(state, state.sir_db), sir_ref_db)
+    switch = (state.serving[..., None] != NO_BS) & (state.cand != state.serving[..., None])
+    handovers = state.book.handovers[..., None] + switch
+    slot = (state.slot + 1)[:, None, None]  # the env counts the slot before it computes xi
+    return rate * (1.0 - np.minimum(1.0, handovers / slot))
 
 
 _ASSOCIATION = {
