@@ -45,18 +45,27 @@ def measure_single(slots: int = 4000, config: SkylaneConfig | None = None) -> di
 
     env = AerialHighwayParallelEnv(config)
     rng = np.random.default_rng(0)
-    _, infos = env.reset(seed=0)
-    steps = 0
+    infos = env.reset(seed=0)[1]
+
+    def run(n: int) -> int:
+        nonlocal infos
+        steps = 0
+        for _ in range(n):
+            if not env.agents:
+                infos = env.reset()[1]
+            actions = {}
+            for agent, (u_meta, u_comm) in zip(env.agents, rng.random((len(env.agents), 2)).tolist()):
+                comm = [i for i, ok in enumerate(infos[agent]["action_mask"][1].tolist()) if ok]
+                actions[agent] = (int(u_meta * 5), comm[int(u_comm * len(comm))] if comm else 0)
+            steps += len(actions)
+            infos = env.step(actions)[4]
+        return steps
+
+    # an episode and a reset before the clock starts: the first steps compile the single env's kernels (or load
+    # them from numba's cache); on a fresh install the 4 000 timed slots measured 1 256 agent-steps/s, 57 000 warm
+    run(env.config.episode.duration + 1)
     start = time.perf_counter()
-    for _ in range(slots):
-        if not env.agents:
-            _, infos = env.reset()
-        actions = {}
-        for agent, (u_meta, u_comm) in zip(env.agents, rng.random((len(env.agents), 2)).tolist()):
-            comm = [i for i, ok in enumerate(infos[agent]["action_mask"][1].tolist()) if ok]
-            actions[agent] = (int(u_meta * 5), comm[int(u_comm * len(comm))] if comm else 0)
-        steps += len(actions)
-        _obs, _rewards, _terms, _truncs, infos = env.step(actions)
+    steps = run(slots)
     wall = time.perf_counter() - start
     return {"single_agent_steps_per_s": steps / wall}
 
