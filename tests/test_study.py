@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import json
 
+import numpy as np
 import pytest
 import typer
 from typer.testing import CliRunner
@@ -13,6 +14,7 @@ from experiments_fakes import fake_run
 from skylane.cli.experiments import reproduce_command, study_ablations_command
 from skylane.experiments.executors import InlineExecutor
 from skylane.experiments.reproduce import Budget, reproduce_cells
+from skylane.experiments.results import SeedValues
 from skylane.experiments.study import (
     RULES,
     StudyBudget,
@@ -20,6 +22,7 @@ from skylane.experiments.study import (
     goal_check,
     load_variants,
     run_study,
+    seed_misses,
     study_cells,
 )
 
@@ -76,6 +79,7 @@ def test_a_study_end_to_end_with_a_fake_runner(tmp_path):
     assert sweep.ok and report.is_file()
     text = report.read_text()
     assert "## The goal" in text and "| per_event | 25 | 3 |" in text and "| a3@vmax | 5 | 3 |" in text
+    assert "- per_event: " in text and " of 6 cells meet every mark" in text
     rows = json.loads((tmp_path / "summary.json").read_text())
     assert {r["variant"] for r in rows} == {"paper", "per_event", "sdb", "a3", "a3@vmax"}
     assert all(
@@ -106,6 +110,45 @@ def test_the_goal_check():
     assert goal_check([_row("v", 5), *rules], "v", (5, 25)) == {"variant": "v", "complete": False}
     chatty = [_row("v", 5, ho_rate=0.2), _row("v", 25)]
     assert goal_check(chatty + rules, "v", (5, 25))["ho_below_a3_vmax"] is False
+
+
+class _PerSeed:
+    """Per-seed evaluation values {(group, n_bs, metric): {seed: value}}, as Results gives them."""
+
+    def __init__(self, table):
+        self.table = table
+
+    def eval_values(self, metric, group, target_speed, n_bs):
+        values = self.table.get((group, n_bs, metric), {})
+        return SeedValues(np.array(sorted(values)), np.array([values[s] for s in sorted(values)]))
+
+    def bound_values(self, metric, group, target_speed, n_bs):
+        return self.eval_values(metric, group, target_speed, n_bs), "own"
+
+
+def test_the_goal_cell_by_cell_names_what_the_iqm_hides():
+    table = {}
+    for n_bs in (5, 25):
+        for seed in (0, 1):
+            cell = {"comm_optimality": 0.97, "transport_return": 39.8, "collision_rate": 0.0, "ho_rate": 0.10}
+            if (n_bs, seed) == (25, 1):
+                cell.update(transport_return=37.0, collision_rate=0.05)
+            if (n_bs, seed) == (5, 1):
+                cell.update(comm_optimality=0.9499)
+            if (n_bs, seed) == (5, 0):
+                cell.update(ho_rate=0.12)  # equal to the rule's: not lower
+            for metric, value in cell.items():
+                table.setdefault(("v", n_bs, metric), {})[seed] = value
+            table.setdefault(("a3@vmax", n_bs, "ho_rate"), {})[seed] = 0.12
+    checked, misses = seed_misses(_PerSeed(table), "v", (5, 25))
+    assert checked == 4
+    assert misses == [
+        (5, 0, "HO rate 12.00% (A3@vmax 12.00%)"),
+        (5, 1, "comm optimality 94.99%"),
+        (25, 1, "transport 37.00"),
+        (25, 1, "collisions 5.00%"),
+    ]
+    assert seed_misses(_PerSeed(table), "other", (5, 25)) == (0, [])
 
 
 def test_reproduce_under_a_variant_changes_only_its_fields():

@@ -179,15 +179,17 @@ def study_results(out_dir: str | Path) -> Results:
     return Results(rows["train"], rows["eval"])
 
 
+def _seed_values(results: Results, metric: str, group: str, n_bs: int):
+    """Per seed: ``metric`` of ``group`` at ``n_bs`` (a bound metric on the group's own trajectories)."""
+    if metric in BOUND_METRICS:
+        return results.bound_values(metric, group, TARGET_SPEED, n_bs)[0]
+    return results.eval_values(metric, group, TARGET_SPEED, n_bs)
+
+
 def _ci(results: Results, metric: str, group: str, n_bs: int):
     from skylane.experiments.report import derived_interval
 
-    values = (
-        results.bound_values(metric, group, TARGET_SPEED, n_bs)[0]
-        if metric in BOUND_METRICS
-        else results.eval_values(metric, group, TARGET_SPEED, n_bs)
-    )
-    return derived_interval(lambda a: a, [values])
+    return derived_interval(lambda a: a, [_seed_values(results, metric, group, n_bs)])
 
 
 def summary_rows(results: Results, groups: Sequence[str], n_bs_values: Sequence[int]) -> list[dict[str, Any]]:
@@ -235,6 +237,41 @@ def goal_check(rows: Sequence[Mapping[str, Any]], variant: str, n_bs_values: Seq
         **checks,
         "worst_comm_optimality": min(r["comm_optimality"] for r in mine),
     }
+
+
+def seed_misses(
+    results: Results, variant: str, n_bs_values: Sequence[int]
+) -> tuple[int, list[tuple[int, int, str]]]:
+    """The goal's marks cell by cell, which the IQMs over seeds can hide: each of ``variant``'s cells against the
+    thresholds, its HO rate against A3@vmax's with the same seed and BS count. Returns the number of cells checked
+    and, per mark a cell misses, ``(n_bs, seed, what)`` (e.g. ``(15, 3, "collisions 7.50%")``)."""
+
+    def by_seed(metric: str, group: str, n_bs: int) -> dict[int, float]:
+        seeds, values = _seed_values(results, metric, group, n_bs)
+        return dict(zip(seeds.tolist(), values.tolist(), strict=True))
+
+    thresholds = (
+        ("comm_optimality", "comm optimality", "{:.2%}", lambda v: v >= GOAL_OPTIMALITY),
+        ("transport_return", "transport", "{:.2f}", lambda v: v >= GOAL_TRANSPORT),
+        ("collision_rate", "collisions", "{:.2%}", lambda v: v <= GOAL_COLLISIONS),
+    )
+    checked, misses = 0, []
+    for n_bs in n_bs_values:
+        mine = {
+            m: by_seed(m, variant, n_bs)
+            for m in ("comm_optimality", "transport_return", "collision_rate", "ho_rate")
+        }
+        rule_ho = by_seed("ho_rate", "a3@vmax", n_bs)
+        for seed in sorted(mine["comm_optimality"]):
+            checked += 1
+            for metric, name, fmt, ok in thresholds:
+                value = mine[metric].get(seed)  # a cell without the metric fails it, as the IQM's NaN does
+                if value is None or not ok(value):
+                    misses.append((n_bs, seed, f"{name} {'n/a' if value is None else fmt.format(value)}"))
+            ho, rule = mine["ho_rate"][seed], rule_ho.get(seed)
+            if rule is not None and ho >= rule:
+                misses.append((n_bs, seed, f"HO rate {ho:.2%} (A3@vmax {rule:.2%})"))
+    return checked, misses
 
 
 def _table(results: Results, groups: Sequence[str], n_bs_values: Sequence[int]) -> list[str]:
@@ -315,15 +352,33 @@ def write_study_report(
         "|---|---|---|---|---|---|---|",
     ]
     mark = {True: "yes", False: "no"}
+    # two decimals: a variant at 94.98 % must not read as the 95 % it misses
     for g in goals:
         if not g["complete"]:
             lines.append(f"| {g['variant']} | (cells missing) | | | | | |")
             continue
         lines.append(
-            f"| {g['variant']} | {g['worst_comm_optimality']:.1%} | {mark[g['comm_optimality']]} | "
+            f"| {g['variant']} | {g['worst_comm_optimality']:.2%} | {mark[g['comm_optimality']]} | "
             f"{mark[g['transport_return']]} | {mark[g['collision_rate']]} | {mark[g['ho_below_a3_vmax']]} | "
             f"**{'reached' if g['reached'] else 'not reached'}** |"
         )
+    per_seed = []
+    for v in variants:
+        checked, misses = seed_misses(results, v.name, budget.n_bs_values)
+        if checked:
+            by_cell: dict[tuple[int, int], list[str]] = {}
+            for n, seed, what in misses:
+                by_cell.setdefault((n, seed), []).append(what)
+            missed = "".join(f"; {n} BSs, seed {seed}: {', '.join(w)}" for (n, seed), w in by_cell.items())
+            met = checked - len(by_cell)
+            per_seed.append(f"- {v.name}: {met} of {checked} cells meet every mark{missed}")
+    if per_seed:
+        lines += [
+            "",
+            "Cell by cell (the same marks per seed; the HO rate against A3@vmax's with the same seed):",
+            "",
+        ]
+        lines += per_seed
     lines += [
         "",
         "## Measured values (evaluation; IQM over seeds, 95% CI)",
