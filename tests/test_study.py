@@ -142,13 +142,12 @@ def test_the_goal_cell_by_cell_names_what_the_iqm_hides():
             table.setdefault(("a3@vmax", n_bs, "ho_rate"), {})[seed] = 0.12
     checked, misses = seed_misses(_PerSeed(table), "v", (5, 25))
     assert checked == 4
-    assert misses == [
-        (5, 0, "HO rate 12.00% (A3@vmax 12.00%)"),
-        (5, 1, "comm optimality 94.99%"),
-        (25, 1, "transport 37.00"),
-        (25, 1, "collisions 5.00%"),
+    assert list(misses.items()) == [
+        ((5, 0), ["HO rate 12.00% (A3@vmax 12.00%)"]),
+        ((5, 1), ["comm optimality 94.99%"]),
+        ((25, 1), ["transport 37.00", "collisions 5.00%"]),
     ]
-    assert seed_misses(_PerSeed(table), "other", (5, 25)) == (0, [])
+    assert seed_misses(_PerSeed(table), "other", (5, 25)) == (0, {})
 
 
 def test_reproduce_under_a_variant_changes_only_its_fields():

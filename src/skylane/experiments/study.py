@@ -18,7 +18,7 @@ from __future__ import annotations
 
 import dataclasses
 import time
-from collections.abc import Mapping, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -49,6 +49,13 @@ TARGET_SPEED = 10.0
 # The goal of the study: BDDQN at >= 95% of the oracle's comm return on its own trajectories at every BS count, with
 # transport >= 39.5 of 40, collisions <= 1% of UAVs and a lower HO rate than A3@vmax (at equal transport)
 GOAL_OPTIMALITY, GOAL_TRANSPORT, GOAL_COLLISIONS = 0.95, 39.5, 0.01
+# the goal's thresholds, one per metric: (metric, name in a report, its format, whether a value meets it); the HO
+# mark compares with A3@vmax instead (goal_check, seed_misses)
+GOAL_MARKS: tuple[tuple[str, str, str, Callable[[float], bool]], ...] = (
+    ("comm_optimality", "comm optimality", "{:.2%}", lambda v: v >= GOAL_OPTIMALITY),
+    ("transport_return", "transport", "{:.2f}", lambda v: v >= GOAL_TRANSPORT),
+    ("collision_rate", "collisions", "{:.2%}", lambda v: v <= GOAL_COLLISIONS),
+)
 
 
 @dataclass(frozen=True)
@@ -225,9 +232,7 @@ def goal_check(rows: Sequence[Mapping[str, Any]], variant: str, n_bs_values: Seq
     if any(r is None for r in mine) or any(r is None for r in rule):
         return {"variant": variant, "complete": False}
     checks = {
-        "comm_optimality": all(r["comm_optimality"] >= GOAL_OPTIMALITY for r in mine),
-        "transport_return": all(r["transport_return"] >= GOAL_TRANSPORT for r in mine),
-        "collision_rate": all(r["collision_rate"] <= GOAL_COLLISIONS for r in mine),
+        **{metric: all(ok(r[metric]) for r in mine) for metric, _, _, ok in GOAL_MARKS},
         "ho_below_a3_vmax": all(r["ho_rate"] < a["ho_rate"] for r, a in zip(mine, rule, strict=True)),
     }
     return {
@@ -241,36 +246,32 @@ def goal_check(rows: Sequence[Mapping[str, Any]], variant: str, n_bs_values: Seq
 
 def seed_misses(
     results: Results, variant: str, n_bs_values: Sequence[int]
-) -> tuple[int, list[tuple[int, int, str]]]:
-    """The goal's marks cell by cell, which the IQMs over seeds can hide: each of ``variant``'s cells against the
-    thresholds, its HO rate against A3@vmax's with the same seed and BS count. Returns the number of cells checked
-    and, per mark a cell misses, ``(n_bs, seed, what)`` (e.g. ``(15, 3, "collisions 7.50%")``)."""
+) -> tuple[int, dict[tuple[int, int], list[str]]]:
+    """The goal's marks cell by cell, which the IQMs over seeds can hide: each of ``variant``'s cells against
+    ``GOAL_MARKS``, its HO rate against A3@vmax's with the same seed and BS count. Returns the number of cells
+    checked and, for each cell that misses a mark, ``(n_bs, seed)`` -> what it misses (e.g. ``(15, 3)`` ->
+    ``["collisions 7.50%"]``), cells in BS-count and seed order."""
 
     def by_seed(metric: str, group: str, n_bs: int) -> dict[int, float]:
         seeds, values = _seed_values(results, metric, group, n_bs)
         return dict(zip(seeds.tolist(), values.tolist(), strict=True))
 
-    thresholds = (
-        ("comm_optimality", "comm optimality", "{:.2%}", lambda v: v >= GOAL_OPTIMALITY),
-        ("transport_return", "transport", "{:.2f}", lambda v: v >= GOAL_TRANSPORT),
-        ("collision_rate", "collisions", "{:.2%}", lambda v: v <= GOAL_COLLISIONS),
-    )
-    checked, misses = 0, []
+    checked, misses = 0, {}
     for n_bs in n_bs_values:
-        mine = {
-            m: by_seed(m, variant, n_bs)
-            for m in ("comm_optimality", "transport_return", "collision_rate", "ho_rate")
-        }
+        mine = {m: by_seed(m, variant, n_bs) for m in (*(m for m, *_ in GOAL_MARKS), "ho_rate")}
         rule_ho = by_seed("ho_rate", "a3@vmax", n_bs)
         for seed in sorted(mine["comm_optimality"]):
             checked += 1
-            for metric, name, fmt, ok in thresholds:
+            missed = []
+            for metric, name, fmt, ok in GOAL_MARKS:
                 value = mine[metric].get(seed)  # a cell without the metric fails it, as the IQM's NaN does
                 if value is None or not ok(value):
-                    misses.append((n_bs, seed, f"{name} {'n/a' if value is None else fmt.format(value)}"))
+                    missed.append(f"{name} {'n/a' if value is None else fmt.format(value)}")
             ho, rule = mine["ho_rate"][seed], rule_ho.get(seed)
             if rule is not None and ho >= rule:
-                misses.append((n_bs, seed, f"HO rate {ho:.2%} (A3@vmax {rule:.2%})"))
+                missed.append(f"HO rate {ho:.2%} (A3@vmax {rule:.2%})")
+            if missed:
+                misses[(n_bs, seed)] = missed
     return checked, misses
 
 
@@ -366,12 +367,8 @@ def write_study_report(
     for v in variants:
         checked, misses = seed_misses(results, v.name, budget.n_bs_values)
         if checked:
-            by_cell: dict[tuple[int, int], list[str]] = {}
-            for n, seed, what in misses:
-                by_cell.setdefault((n, seed), []).append(what)
-            missed = "".join(f"; {n} BSs, seed {seed}: {', '.join(w)}" for (n, seed), w in by_cell.items())
-            met = checked - len(by_cell)
-            per_seed.append(f"- {v.name}: {met} of {checked} cells meet every mark{missed}")
+            missed = "".join(f"; {n} BSs, seed {seed}: {', '.join(w)}" for (n, seed), w in misses.items())
+            per_seed.append(f"- {v.name}: {checked - len(misses)} of {checked} cells meet every mark{missed}")
     if per_seed:
         lines += [
             "",
