@@ -339,6 +339,6 @@ def test_same_seed_same_learner_bit_for_bit():
     assert not torch.equal(a.online.trunk[0].weight, c.online.trunk[0].weight)
 
 
-def test_ddqn_refuses_split_rewards():
-    with pytest.raises(ValueError, match="split"):
-        Learner(agent(algo="ddqn", branch_rewards="split", value_streams="per_branch"), OBS_DIM, DIMS)
+def test_ddqn_refuses_split_rewards_at_load_time():
+    with pytest.raises(ConfigError, match=r"'algo' = 'ddqn'.*bdqn or bddqn"):
+        agent(algo="ddqn", branch_rewards="split", value_streams="per_branch")

@@ -105,3 +105,44 @@ def test_load_grid_rejects_typos_and_bad_values(tmp_path, text, match):
     (tmp_path / "g.toml").write_text(text)
     with pytest.raises(ValueError, match=match):
         load_grid(tmp_path / "g.toml")
+
+
+SPLIT = {
+    "agent.dqn.branch_rewards": "split",
+    "agent.dqn.value_streams": "per_branch",
+    "agent.dqn.branch_gammas": [0.8, 0.0],
+    "reward.comm_scale": 30.0,
+    "reward.handover_cost": "per_event",
+    "observation.sir_trend_db": 6.0,
+    "observation.sir_forecast_s": 2.0,
+}
+
+
+def test_ddqn_under_split_rewards_learns_the_sum_and_keeps_every_other_choice():
+    base = with_overrides(SkylaneConfig(), SPLIT)
+    ddqn, bddqn = (Cell(a, 10.0, 15, 0, 5, 2, base).config() for a in ("ddqn", "bddqn"))
+    assert (ddqn.agent.dqn.branch_rewards, ddqn.agent.dqn.value_streams, ddqn.agent.dqn.branch_gammas) == (
+        "sum",
+        "shared",
+        (),
+    )
+    assert ddqn.reward.comm_scale == 1.0 and bddqn.reward.comm_scale == 30.0
+    assert bddqn.agent.dqn.branch_rewards == "split" and bddqn.agent.dqn.branch_gammas == (0.8, 0.0)
+    # nothing else moves: the environment, the per-event cost and the forecast are the variant's
+    same = dataclasses.replace(
+        ddqn, agent=bddqn.agent, reward=dataclasses.replace(ddqn.reward, comm_scale=30.0)
+    )
+    assert same == bddqn
+
+
+def test_ddqn_cells_without_split_rewards_keep_their_config_and_key():
+    base = with_overrides(
+        SkylaneConfig(), {"reward.comm_scale": 30.0, "association.candidate_order": "stable"}
+    )
+    cell = Cell("ddqn", 10.0, 15, 0, 5, 2, base)
+    assert cell.config().reward.comm_scale == 30.0
+    plain = dataclasses.replace(base, seed=0, bs=dataclasses.replace(base.bs, n_bs=15))
+    plain = dataclasses.replace(plain, agent=dataclasses.replace(plain.agent, algo="ddqn"))
+    assert cell.config() == dataclasses.replace(
+        plain, uavs=dataclasses.replace(plain.uavs, target_speed=10.0)
+    )

@@ -403,6 +403,13 @@ class AgentConfig(_Section):
         out["dqn"] = {**dqn, **flat} if isinstance(dqn, Mapping) else dqn
         return out
 
+    def _check(self) -> None:
+        # DDQN's one Q over the joint actions has no branch to give a reward of its own
+        if self.algo == "ddqn" and self.dqn.branch_rewards == "split":
+            raise ConfigError(
+                "algo", self.algo, "bdqn or bddqn with dqn.branch_rewards = 'split' (ddqn has no branches)"
+            )
+
     def identity_dict(self) -> dict[str, Any]:
         """The flat layout of the agent table from before ``[agent.dqn]`` (the DQN keys beside ``algo``), so that
         cell keys and checkpoint fingerprints do not change with the layout."""

@@ -209,10 +209,6 @@ class Learner:
         seed: int = 0,
         autograd: bool = False,
     ):
-        if agent.algo == "ddqn" and agent.dqn.branch_rewards == "split":
-            raise ValueError(
-                "agent.dqn.branch_rewards = 'split' needs a branching learner (bdqn or bddqn), not ddqn"
-            )
         self.agent = agent
         self.device = torch.device(device)
         self.layout = ActionLayout((int(action_dims[0]), int(action_dims[1])), joint=agent.algo == "ddqn")

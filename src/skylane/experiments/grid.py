@@ -61,6 +61,23 @@ EVAL_SEED_OFFSET = 1_000_000
 KEY_LENGTH = 16  # hex digits of the SHA-256 kept: 64 bits, no collision in any realistic sweep
 
 
+def joint_learner_base(base: SkylaneConfig) -> SkylaneConfig:
+    """``base`` for DDQN, whose one Q over the joint actions learns Eq. 16's summed reward: a base that splits
+    the rewards between the branches (a study variant run by ``skylane reproduce --variant``) keeps every other
+    choice, and DDQN learns the sum with the paper's scale, since ``reward.comm_scale`` is there to sharpen the
+    comm branch's own targets and on the sum it would re-weight transport against communication instead. A base
+    without split rewards is returned as it is, so every other cell keeps its key."""
+    dqn = base.agent.dqn
+    if dqn.branch_rewards != "split":
+        return base
+    dqn = dataclasses.replace(dqn, branch_rewards="sum", value_streams="shared", branch_gammas=())
+    return dataclasses.replace(
+        base,
+        agent=dataclasses.replace(base.agent, dqn=dqn),
+        reward=dataclasses.replace(base.reward, comm_scale=1.0),
+    )
+
+
 @dataclass(frozen=True)
 class Cell:
     """One train-then-evaluate run. ``episodes`` = training episodes (0 for a rule-based baseline)."""
@@ -100,15 +117,14 @@ class Cell:
 
     def config(self) -> SkylaneConfig:
         """The resolved config of this cell: the base config with the grid's axes applied (validated)."""
-        agent = self.base.agent
-        if self.learned:
-            agent = dataclasses.replace(agent, algo=self.algo)
+        base = joint_learner_base(self.base) if self.algo == "ddqn" else self.base
+        agent = dataclasses.replace(base.agent, algo=self.algo) if self.learned else base.agent
         try:
             return dataclasses.replace(
-                self.base,
+                base,
                 seed=self.seed,
-                uavs=dataclasses.replace(self.base.uavs, target_speed=float(self.target_speed)),
-                bs=dataclasses.replace(self.base.bs, n_bs=int(self.n_bs)),
+                uavs=dataclasses.replace(base.uavs, target_speed=float(self.target_speed)),
+                bs=dataclasses.replace(base.bs, n_bs=int(self.n_bs)),
                 agent=agent,
             )
         except ConfigError as err:
