@@ -188,3 +188,21 @@ def test_feasibility_names_a_claim_the_model_rules_out():
         lines[3].verdict == "feasible"
     )  # the oracle at v_max beats SDB's comm return, the floor its HO rate
     assert set(lines) == set(range(1, 8)) and all(f.why for f in lines.values())
+
+
+def test_the_scenario_names_what_a_variant_changed_and_nothing_for_the_defaults():
+    from skylane.config import SkylaneConfig, with_overrides
+    from skylane.experiments.report import _scenario
+
+    assert "changed from the defaults" not in _scenario(SkylaneConfig().to_dict())
+    split = {"agent.dqn.branch_rewards": "split", "agent.dqn.value_streams": "per_branch"}
+    base = with_overrides(
+        SkylaneConfig(), {"reward.comm_scale": 30.0, "association.candidate_order": "stable"}
+    )
+    row = _scenario(base.to_dict())["changed from the defaults"]
+    assert row == "association.candidate_order = stable, reward.comm_scale = 30.0"
+    row = _scenario(with_overrides(base, split).to_dict())["changed from the defaults"]
+    assert "agent.dqn.branch_rewards = split, agent.dqn.value_streams = per_branch" in row
+    assert row.endswith(
+        "DDQN, which has no branches, learns the summed reward with one value and reward.comm_scale = 1"
+    )

@@ -473,10 +473,38 @@ def render_report(
     return "\n".join(lines) + "\n"
 
 
+def _leaves(table: dict[str, Any], prefix: str = "") -> dict[str, Any]:
+    """A nested config table as {dotted path: value}."""
+    out: dict[str, Any] = {}
+    for k, v in table.items():
+        out.update(_leaves(v, f"{prefix}{k}.") if isinstance(v, dict) else {f"{prefix}{k}": v})
+    return out
+
+
+def _changed(config_dict: dict[str, Any]) -> str:
+    """The base config's values that differ from skylane's defaults (a ``--variant``'s overrides), in words; "" for
+    the paper-faithful defaults, whose reports keep their rows."""
+    from skylane.config import SkylaneConfig
+
+    default = _leaves(SkylaneConfig().to_dict())
+    changed = {k: v for k, v in _leaves(config_dict).items() if k in default and default[k] != v}
+    text = ", ".join(f"{k} = {v}" for k, v in changed.items())
+    agent = config_dict["agent"].get(
+        "dqn", config_dict["agent"]
+    )  # [agent.dqn], or the flat layout of old reports
+    if agent.get("branch_rewards") == "split":  # skylane.experiments.grid.joint_learner_base
+        text += (
+            "; DDQN, which has no branches, learns the summed reward with one value and reward.comm_scale = 1"
+        )
+    return text
+
+
 def _scenario(config_dict: dict[str, Any]) -> dict[str, Any]:
     c = config_dict
     area = f"{c['area']['width_m']:g} m x {c['area']['height_m']:g} m"
+    changed = _changed(c)
     return {
+        **({"changed from the defaults": changed} if changed else {}),
         "area": f"{area}, BSs re-drawn uniformly at every reset" if c["bs"]["layout"] == "random" else area,
         "UAVs": f"{c['uavs']['n_uavs']} controlled on {c['highway']['lanes_count']} lanes at "
         f"{c['highway']['altitude_m']:g} m, target speeds {c['uavs']['target_speeds']} m/s",
