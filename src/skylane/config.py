@@ -42,6 +42,7 @@ __all__ = [
     "RewardConfig",
     "SkylaneConfig",
     "UavConfig",
+    "flat_table",
     "from_dict",
     "load_config",
     "save_config",
@@ -525,21 +526,22 @@ def with_overrides(config: SkylaneConfig, overrides: Mapping[str, Any]) -> Skyla
     return from_dict(SkylaneConfig, data)
 
 
+def flat_table(table: Mapping[str, Any], prefix: str = "") -> dict[str, Any]:
+    """A nested config table as ``{dotted path: value}`` (``{"bs": {"n_bs": 10}}`` -> ``{"bs.n_bs": 10}``)."""
+    out: dict[str, Any] = {}
+    for key, value in table.items():
+        path = f"{prefix}.{key}" if prefix else str(key)
+        out |= flat_table(value, path) if isinstance(value, Mapping) else {path: value}
+    return out
+
+
 def with_table(config: SkylaneConfig, table: Mapping[str, Any]) -> SkylaneConfig:
     """A copy of ``config`` with a nested table applied, as highway-env users write configs: ``{"bs": {"n_bs": 10},
     "uavs.target_speed": 20.0}`` (nested tables and dotted keys may mix). Unknown keys and bad values raise
     ConfigError, naming the field."""
-
-    def flat(prefix: str, node: Mapping[str, Any]) -> dict[str, Any]:
-        out: dict[str, Any] = {}
-        for key, value in node.items():
-            path = f"{prefix}.{key}" if prefix else str(key)
-            out |= flat(path, value) if isinstance(value, Mapping) else {path: value}
-        return out
-
     if not isinstance(table, Mapping):
         raise ConfigError("<root>", table, "a table (a dict of config sections or dotted keys)")
-    return with_overrides(config, flat("", table))
+    return with_overrides(config, flat_table(table))
 
 
 def atomic_write(path: str | os.PathLike[str], write: Callable[[str], object]) -> Path:

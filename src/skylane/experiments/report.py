@@ -473,26 +473,17 @@ def render_report(
     return "\n".join(lines) + "\n"
 
 
-def _leaves(table: dict[str, Any], prefix: str = "") -> dict[str, Any]:
-    """A nested config table as {dotted path: value}."""
-    out: dict[str, Any] = {}
-    for k, v in table.items():
-        out.update(_leaves(v, f"{prefix}{k}.") if isinstance(v, dict) else {f"{prefix}{k}": v})
-    return out
-
-
 def _changed(config_dict: dict[str, Any]) -> str:
     """The base config's values that differ from skylane's defaults (a ``--variant``'s overrides), in words; "" for
     the paper-faithful defaults, whose reports keep their rows."""
-    from skylane.config import SkylaneConfig
+    from skylane.config import SkylaneConfig, flat_table, from_dict
+    from skylane.experiments.grid import joint_learner_base
 
-    default = _leaves(SkylaneConfig().to_dict())
-    changed = {k: v for k, v in _leaves(config_dict).items() if k in default and default[k] != v}
+    default = flat_table(SkylaneConfig().to_dict())
+    changed = {k: v for k, v in flat_table(config_dict).items() if k in default and default[k] != v}
     text = ", ".join(f"{k} = {v}" for k, v in changed.items())
-    agent = config_dict["agent"].get(
-        "dqn", config_dict["agent"]
-    )  # [agent.dqn], or the flat layout of old reports
-    if agent.get("branch_rewards") == "split":  # skylane.experiments.grid.joint_learner_base
+    base = from_dict(SkylaneConfig, config_dict)
+    if joint_learner_base(base) is not base:  # DDQN's cells take another base (see there)
         text += (
             "; DDQN, which has no branches, learns the summed reward with one value and reward.comm_scale = 1"
         )

@@ -23,7 +23,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from skylane.config import ConfigError, SkylaneConfig, atomic_write_text, from_dict, read_toml
+from skylane.config import ConfigError, SkylaneConfig, atomic_write_text, flat_table, from_dict, read_toml
 from skylane.experiments.executors import Executor
 from skylane.experiments.grid import Cell, _merge
 from skylane.experiments.results import BOUND_METRICS, Results
@@ -75,15 +75,7 @@ class Variant:
 
     def describe(self) -> str:
         """The overrides as dotted assignments ("association.candidate_order = 'stable'")."""
-
-        def flat(prefix: str, table: Mapping[str, Any]) -> list[str]:
-            out = []
-            for key, value in table.items():
-                path = f"{prefix}.{key}" if prefix else key
-                out += flat(path, value) if isinstance(value, Mapping) else [f"{path} = {value!r}"]
-            return out
-
-        return ", ".join(flat("", self.overrides)) or "(the defaults)"
+        return ", ".join(f"{k} = {v!r}" for k, v in flat_table(self.overrides).items()) or "(the defaults)"
 
 
 def _read_variants(path: Path) -> dict[str, Variant]:
