@@ -112,6 +112,26 @@ def test_a_restored_study_reports_byte_for_byte_and_resumes(pruned_repo, tmp_pat
     assert (study / "REPORT.md").read_bytes() == committed["REPORT.md"]
 
 
+def test_a_restored_study_without_its_weights_resumes_without_training(pruned_repo, tmp_path):
+    """Git keeps few weights (.gitignore): a restored cell without its policy file is done, not damaged, so the
+    study's command goes on with the cells it lacks instead of training every learned cell again; a policy file that
+    is there but holds other bytes is damage, and that cell alone runs again."""
+    repo, _ = pruned_repo
+    out = tmp_path / "tiny"
+    restore(repo / "docs" / "results" / "tiny", out)
+    (cell,) = [p for p in (out / "cells").iterdir() if (p / POLICY_FILE).is_file()]
+    (cell / POLICY_FILE).unlink()
+
+    def never(cell, work_dir):
+        raise AssertionError(f"a restored study without weights ran cell {cell.label}")
+
+    sweep, _ = _study(out, run_cell=never)
+    assert not sweep.ran and not sweep.damaged and len(sweep.skipped) == 4
+    (cell / POLICY_FILE).write_bytes(b"other weights")
+    sweep, _ = _study(out)
+    assert len(sweep.ran) == 1 and sweep.damaged[0].endswith(f"{POLICY_FILE} does not match its sha256 in result.json")
+
+
 def test_weights_are_a_cache_the_study_trains_again_to_the_same_bits(pruned_repo, tmp_path):
     """A learned cell without its weights (and its result.json) is trained again by the study's own command: the
     same policy file, byte for byte, and the same tables."""

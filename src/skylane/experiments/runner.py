@@ -19,7 +19,7 @@ from types import MappingProxyType
 from typing import Any, NamedTuple
 
 from skylane.experiments.grid import Cell
-from skylane.experiments.store import CellOutcome, read_rows
+from skylane.experiments.store import LEGACY_POLICY_FILE, POLICY_FILE, CellOutcome, read_rows
 from skylane.folders import mark
 
 __all__ = [
@@ -40,12 +40,6 @@ __all__ = [
     "train_and_evaluate",
     "train_and_evaluate_population",
 ]
-
-# a learned cell's greedy policy (skylane.agents.save_policy, safetensors), kept beside result.json: a cache of
-# the cell (training is deterministic, so a cell without it trains to the same bits again); cells written before
-# skylane saved safetensors keep a torch file, LEGACY_POLICY_FILE, read alike
-POLICY_FILE = "policy.safetensors"
-LEGACY_POLICY_FILE = "policy.pt"
 
 THREAD_VARS = ("OMP_NUM_THREADS", "MKL_NUM_THREADS", "OPENBLAS_NUM_THREADS", "NUMBA_NUM_THREADS")
 

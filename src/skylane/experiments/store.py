@@ -42,6 +42,9 @@ from skylane.experiments.grid import Cell
 from skylane.folders import check_owned, claim, inside, is_results_folder
 
 __all__ = [
+    "LEGACY_POLICY_FILE",
+    "POLICY_FILE",
+    "WEIGHT_FILES",
     "CellOutcome",
     "DamagedFile",
     "FolderLocked",
@@ -53,6 +56,10 @@ __all__ = [
 ]
 
 TABLES = {"train": "train_episodes", "eval": "eval_episodes"}
+# a learned cell's greedy policy: safetensors, or the torch file that cells before it kept (read alike)
+POLICY_FILE = "policy.safetensors"
+LEGACY_POLICY_FILE = "policy.pt"
+WEIGHT_FILES = frozenset({POLICY_FILE, LEGACY_POLICY_FILE})
 LOCK_FILE = ".lock"
 _HELD: dict[Path, list] = {}  # folders this process holds the lock of: [open file, depth]
 _CHECKED: dict[Path, tuple[tuple, str | None]] = {}  # cell folder -> (its files' stat, ResultStore.damage)
@@ -281,7 +288,8 @@ class ResultStore:
 
     def damage(self, cell: Cell) -> str | None:
         """Why a cell with a result.json does not read as done (None where it does): result.json not the JSON
-        skylane wrote, a file it lists missing or not matching its sha256; a cell written before the checksums,
+        skylane wrote, a file it lists missing (but for its weights, :data:`WEIGHT_FILES`: a cache that git does not
+        keep) or not matching its sha256; a cell written before the checksums,
         a table missing, not reading or holding another cell's rows. Checked once per state of the folder."""
         folder = self.cell_dir(cell)
         stamp = tuple(
@@ -308,6 +316,8 @@ class ResultStore:
         if isinstance(files, dict):
             for name, digest in files.items():
                 path = folder / name
+                if name in WEIGHT_FILES and not path.exists():
+                    continue  # weights are a cache (skylane.experiments.archive): absent is not damaged
                 if "/" in name or not path.is_file():
                     return f"{name} is missing"
                 if _sha256(path) != digest:
