@@ -129,7 +129,9 @@ def test_a_restored_study_without_its_weights_resumes_without_training(pruned_re
     assert not sweep.ran and not sweep.damaged and len(sweep.skipped) == 4
     (cell / POLICY_FILE).write_bytes(b"other weights")
     sweep, _ = _study(out)
-    assert len(sweep.ran) == 1 and sweep.damaged[0].endswith(f"{POLICY_FILE} does not match its sha256 in result.json")
+    assert len(sweep.ran) == 1 and sweep.damaged[0].endswith(
+        f"{POLICY_FILE} does not match its sha256 in result.json"
+    )
 
 
 def test_weights_are_a_cache_the_study_trains_again_to_the_same_bits(pruned_repo, tmp_path):
