@@ -100,12 +100,52 @@ def test_the_exact_map_forecasts_the_realised_channel_and_the_mean_map_does_not(
     )  # the mean map misses the shadowing and LoS state the UAV flies into
 
 
-def test_on_a_channel_without_a_field_the_exact_map_is_the_mean_map():
+def test_the_conditional_map_forecasts_better_than_the_mean_map_from_the_same_measurement():
+    # the mean map plus the present deviation times exp(-travel / d_cor): the conditional mean of the correlated
+    # field, so its forecast error (against the next slot's SIR, where the UAV kept its velocity) is well below the
+    # mean map's, and the exact map's stays zero; measured 3.6 -> 2.9 dB RMS with the LoS-state field, 3.2 -> 2.1 dB
+    # with the shadowing field alone (15 slots, 4 copies)
+    forecast = {"observation.sir_trend_db": 60.0, "observation.sir_forecast_s": 1.0}
+    for channel, ratio in ((SPATIAL, 0.85), ({"radio.shadowing": "spatial"}, 0.75)):
+        rms = {}
+        for radio_map in ("mean", "conditional"):
+            got, seen = forecast_and_next_slot(
+                _cfg(**channel, **forecast, **{"observation.radio_map": radio_map})
+            )
+            assert len(seen) > 100
+            rms[radio_map] = float(np.sqrt(np.mean((got - seen) ** 2)))
+        assert rms["conditional"] < ratio * rms["mean"], (channel, rms)
+
+
+def test_the_conditional_forecast_is_the_mean_map_plus_the_decayed_deviation():
+    """conditional_sir_forecast against the formula in NumPy: powers (dBm) rx_ahead_mean + rho (rx_now -
+    rx_now_mean), rho = exp(-travel / (w d_LoS + (1 - w) d_NLoS)), then Eq. 9 (own power over the others'); a link
+    whose power dwarfs the rest is capped."""
+    from skylane.radio.fast import conditional_sir_forecast
+
+    rng = np.random.default_rng(0)
+    rows, n_bs = 6, 4
+    ahead, now_mean = rng.uniform(-110, -70, (2, rows, n_bs))
+    now = now_mean + rng.normal(0.0, 6.0, (rows, n_bs))
+    los = rng.integers(0, 2, (rows, n_bs)).astype(float)
+    travel = rng.uniform(0.0, 40.0, rows)
+    now[0, 0], ahead[0, 0] = -20.0, -20.0  # 50+ dB above the rest: the SIR cap
+    out = np.empty((rows, n_bs))
+    conditional_sir_forecast(ahead, now_mean, now, los, travel, 37.0, 50.0, 0.0, 40.0, out)
+    rho = np.exp(-travel[:, None] / (los * 37.0 + (1.0 - los) * 50.0))
+    p_mw = 10.0 ** ((ahead + rho * (now - now_mean)) / 10.0)
+    want = 10.0 * np.log10(p_mw / (p_mw.sum(axis=1, keepdims=True) - p_mw))
+    want[0, 0] = 40.0
+    np.testing.assert_allclose(out, want, rtol=0, atol=1e-9)
+
+
+def test_on_a_channel_without_a_field_the_exact_and_conditional_maps_are_the_mean_map():
     forecast = {"observation.sir_trend_db": 20.0, "observation.sir_forecast_s": 2.0}
     for channel in ({}, {"radio.shadowing": "iid", "radio.los_mode": "random"}):
         a = _trace(_cfg(**channel, **forecast), 6)
-        b = _trace(_cfg(**channel, **forecast, **{"observation.radio_map": "exact"}), 6)
-        assert all(np.array_equal(x, y) for x, y in zip(a, b, strict=True))
+        for radio_map in ("exact", "conditional"):
+            b = _trace(_cfg(**channel, **forecast, **{"observation.radio_map": radio_map}), 6)
+            assert all(np.array_equal(x, y) for x, y in zip(a, b, strict=True)), radio_map
 
 
 def test_the_map_error_moves_the_forecast_and_not_the_channel():

@@ -339,11 +339,14 @@ class ObservationConfig(_Section):
 
     radio_map: str = param(
         "mean",
-        choices=("mean", "exact"),
+        choices=("mean", "exact", "conditional"),
         option=True,
         doc="the radio map of sir_forecast_s: mean (path loss + antenna at the BS layout, what a planning tool "
-        "knows; the paper's forecast) or exact (the realised spatial fields of radio.shadowing / radio.los_mode "
-        "= 'spatial' too, a perfectly measured map; with neither, the same as mean)",
+        "knows; the paper's forecast), exact (the realised spatial fields of radio.shadowing / radio.los_mode "
+        "= 'spatial' too, a perfectly measured map; with neither, the same as mean) or conditional (the mean map "
+        "plus each link's present measured deviation from it times exp(-travel / d_cor): what the mean map and "
+        "the present measurement predict, d_cor the shadowing field's, else the LoS-state field's; with neither "
+        "field, the same as mean)",
     )
     radio_map_error_db: float = param(
         0.0,

@@ -45,7 +45,7 @@ from skylane.config import SkylaneConfig
 from skylane.env.observation import build_observations, observation_bounds, observation_size
 from skylane.env.reward import CommSlot, comm_reward_scalar, learner_comm_reward, transport_reward_scalar
 from skylane.radio import RadioParams, normalised_rate
-from skylane.radio.fast import link_budget_kernel
+from skylane.radio.fast import conditional_sir_forecast, link_budget_kernel
 from skylane.radio.link import _NO_DRAWS, kernel_scalars, row_coefficients, spatial_flags
 from skylane.radio.spatial import FIELDS, N_SINUSOIDS, WAVE_ROWS, draw_waves, field_dcor_m
 from skylane.traffic import TrafficParams, TrafficState, altitude_m, spawn_envs
@@ -246,7 +246,7 @@ def _observe_envs(envs, flying, f, b, z, cos_h, sin_h, bs_xy, row_coef, los_u, s
             vx[j, v], vy[j, v] = f[e, F_SPEED, v] * cos_h[j, v], f[e, F_SPEED, v] * sin_h[j, v]
 
     (h_bs, fspl_a, los_floor, nlos_floor, excess, eta_los, eta_nlos, tx, n_el, sin_tilt, noise_mw, bw, consts,
-     channel, radio_map) = radio  # fmt: skip
+     channel, radio_map, map_dcor) = radio  # fmt: skip
     budget = np.empty((7, rows, n_bs))  # LinkBudget's fields
     link_budget_kernel(bs_xy, h_bs, xyz, row_env, row_coef, fspl_a, los_floor, nlos_floor, excess, eta_los, eta_nlos,
                        los_u, shadow_n, waves, channel, tx, n_el, sin_tilt, noise_mw, bw, consts,
@@ -286,7 +286,22 @@ def _observe_envs(envs, flying, f, b, z, cos_h, sin_h, bs_xy, row_coef, los_u, s
         link_budget_kernel(bs_xy, h_bs, xyz_ahead, row_env, row_coef, fspl_a, los_floor, nlos_floor, excess, eta_los,
                            eta_nlos, no_draws, no_draws, waves, radio_map, tx, n_el, sin_tilt, noise_mw, bw, consts,
                            ahead[0], ahead[1], ahead[2], ahead[3], ahead[4], ahead[5], ahead[6])  # fmt: skip
-        change[:] = ahead[3].reshape((n, n_uavs, n_bs)) - sir
+        sir_ahead = ahead[3]
+        if (
+            map_dcor[0] > 0.0
+        ):  # the mean map conditioned on the present measurement (radio_map = "conditional")
+            now = np.empty((7, rows, n_bs))
+            link_budget_kernel(bs_xy, h_bs, xyz, row_env, row_coef, fspl_a, los_floor, nlos_floor, excess, eta_los,
+                               eta_nlos, no_draws, no_draws, waves, radio_map, tx, n_el, sin_tilt, noise_mw, bw,
+                               consts, now[0], now[1], now[2], now[3], now[4], now[5], now[6])  # fmt: skip
+            travel = np.empty(rows)
+            for j in range(n):
+                for k in range(n_uavs):
+                    travel[j * n_uavs + k] = np.hypot(vx[j, k], vy[j, k]) * forecast_s
+            sir_ahead = np.empty((rows, n_bs))
+            conditional_sir_forecast(ahead[2], now[2], budget[2], budget[6], travel, map_dcor[0], map_dcor[1],
+                                     noise_mw, consts[6], sir_ahead)  # fmt: skip
+        change[:] = sir_ahead.reshape((n, n_uavs, n_bs)) - sir
     elif trend_db > 0.0:
         for j in range(n):
             if slot[j] > 0:
@@ -759,8 +774,16 @@ def _observe_statics(config: SkylaneConfig, radio_params: RadioParams) -> tuple[
     radio_map = (
         spatial_flags(radio_params, ob.radio_map_error_db) if ob.radio_map == "exact" else (False, False, 0.0)
     )
+    # a conditional map reads the mean map and the correlation distances (in LoS, in NLoS) of the channel's field:
+    # the shadowing's, else the LoS state's; (0, 0): none (no map of it, or iid draws, which no measurement predicts)
+    los_dcor, sf_los_dcor, sf_nlos_dcor, _ = field_dcor_m(radio_params.scenario)
+    map_dcor = (0.0, 0.0)
+    if ob.radio_map == "conditional" and radio_params.shadowing == "spatial":
+        map_dcor = (sf_los_dcor, sf_nlos_dcor)
+    elif ob.radio_map == "conditional" and radio_params.los_mode == "spatial":
+        map_dcor = (los_dcor, los_dcor)
     return (
-        (h_bs, *before, *after, channel, radio_map),
+        (h_bs, *before, *after, channel, radio_map, tuple(float(d) for d in map_dcor)),
         (float(assoc.d_th_m), float(assoc.gamma_th_db), float(assoc.exit_hysteresis_db), float(assoc.ho_penalty),
          CANDIDATE_ORDERS.index(assoc.candidate_order)),
         (hw.center_y_m, hw.lanes_count * hw.lane_width_m, ob.x_range_m, ob.v_range, float(assoc.quota),

@@ -447,3 +447,42 @@ def link_budget_kernel(
             for i in range(n):
                 for b in range(n_bs):
                     out[start + i, b] = tmp[b, i]
+
+
+@njit(cache=True)
+def conditional_sir_forecast(
+    rx_ahead_mean: np.ndarray,  # [R, B] received power (dBm) at the point ahead on the mean map
+    rx_now_mean: np.ndarray,  # [R, B] the same at the present point
+    rx_now: np.ndarray,  # [R, B] the realised (measured) received power at the present point
+    los_now: np.ndarray,  # [R, B] the links' present LoS weight (0 / 1 under a LoS-state field)
+    travel_m: np.ndarray,  # [R] the distance from the present point to the point ahead
+    dcor_los_m: float,  # the shadowing's correlation distances in LoS and NLoS
+    dcor_nlos_m: float,
+    noise_mw: float,
+    sir_cap_db: float,
+    sir_out: np.ndarray,  # [R, B] the forecast SIR, dB
+) -> None:
+    """The SIR ahead that the mean map and the present measurement predict (observation.radio_map =
+    "conditional", docs/MODEL.md 3.12): each link's received power is the mean map's at the point ahead plus rho times
+    its present deviation from the mean map, rho = exp(-travel / d_cor), d_cor the shadowing's for the link's present
+    LoS weight. For a field correlated as exp(-d / d_cor) this is the conditional mean given the present value, and
+    along a straight path the past adds nothing to it (the field is then Markov). The SIR of those powers is Eq. 9
+    as the link budget computes it (interference = total - own, capped at sir_cap_db)."""
+    n_rows, n_bs = rx_now.shape
+    cap = 10.0 ** (sir_cap_db / 10.0)
+    rx = np.empty(n_bs)
+    p_mw = np.empty(n_bs)
+    for r in range(n_rows):
+        total = noise_mw
+        for b in range(n_bs):
+            w = los_now[r, b]
+            rho = math.exp(-travel_m[r] / (w * dcor_los_m + (1.0 - w) * dcor_nlos_m))
+            rx[b] = rx_ahead_mean[r, b] + rho * (rx_now[r, b] - rx_now_mean[r, b])
+            p_mw[b] = 10.0 ** (rx[b] / 10.0)
+            total += p_mw[b]
+        for b in range(n_bs):
+            interference = total - p_mw[b]
+            if interference <= 0.0 or p_mw[b] >= cap * interference:
+                sir_out[r, b] = sir_cap_db
+            else:
+                sir_out[r, b] = rx[b] - 10.0 * math.log10(interference)
