@@ -37,6 +37,7 @@ nav:
   - API:
       - skylane: api/skylane.md
       - skylane.config: api/config.md
+      - skylane.files: api/files.md
       - skylane.env: api/env.md
       - skylane.agents: api/agents.md
       - skylane.baselines: api/baselines.md

@@ -13,12 +13,12 @@ from pathlib import Path
 import pytest
 
 from experiments_fakes import FAIL_FLAG, fake_run, flaky_run
-from skylane.config import atomic_write_text
 from skylane.experiments import store as store_module
 from skylane.experiments.executors import InlineExecutor
 from skylane.experiments.grid import GridSpec
 from skylane.experiments.store import CellOutcome, ResultStore, read_rows
 from skylane.experiments.sweep import run_sweep
+from skylane.files import atomic_write_text
 
 SPEC = GridSpec(
     algos=("bddqn", "ddqn", "sdb"),

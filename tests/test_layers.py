@@ -29,6 +29,7 @@ MODEL = (
     "registry",
     "oracle",
     "validation",
+    "files",
     "folders",
 )
 ABOVE_MODELS = ("skylane.cli", "skylane.bench", "skylane.experiments")
@@ -169,6 +170,14 @@ def test_validation_is_a_leaf():
     assert "skylane.validation" in graph()["skylane.config"]
     assert {"skylane.radio.link", "skylane.traffic.params"} <= {
         m for m, e in graph().items() if "skylane.validation" in e
+    }
+
+
+def test_files_is_a_leaf():
+    # every module that writes a file builds on skylane.files' atomic writes: it may import nothing of skylane's
+    assert not imports("skylane.files")
+    assert {"skylane.config", "skylane.experiments.store", "skylane.agents.checkpoint"} <= {
+        m for m, e in graph().items() if "skylane.files" in e
     }
 
 

@@ -19,11 +19,12 @@ from experiments_fakes import fake_run
 from skylane.agents import train
 from skylane.agents.checkpoint import CheckpointError
 from skylane.cli.agents import train_command
-from skylane.config import ConfigError, SkylaneConfig, atomic_write_text, load_config, with_overrides
+from skylane.config import ConfigError, SkylaneConfig, load_config, with_overrides
 from skylane.experiments.executors import InlineExecutor, make_executor
 from skylane.experiments.grid import GridSpec, load_grid
 from skylane.experiments.store import FolderLocked, ResultStore
 from skylane.experiments.sweep import run_sweep
+from skylane.files import atomic_write_text
 
 TINY = {"episode.duration": 4, "bs.n_bs": 6, "agent.dqn.learning_starts": 8, "agent.dqn.buffer_size": 100}
 TINY |= {"agent.dqn.hidden": [8, 8], "agent.dqn.value_hidden": 4, "agent.dqn.advantage_hidden": 4}

@@ -30,10 +30,11 @@ import numpy as np
 
 from skylane.agents.evaluation import evaluate
 from skylane.baselines import make_policy
-from skylane.config import ConfigError, SkylaneConfig, atomic_write_text, load_config, with_overrides
+from skylane.config import ConfigError, SkylaneConfig, load_config, with_overrides
 from skylane.experiments.grid import Cell
 from skylane.experiments.stats import iqm
 from skylane.experiments.study import TARGET_SPEED
+from skylane.files import atomic_write_text
 
 KEYS = ("comm_optimality", "ho_rate", "transport_return", "collision_rate")
 

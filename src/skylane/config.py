@@ -11,15 +11,15 @@ from __future__ import annotations
 import dataclasses
 import os
 import sys
-import tempfile
 import typing
-from collections.abc import Callable, Mapping
+from collections.abc import Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
 import tomli_w
 
+from skylane.files import atomic_write_text
 from skylane.registry import HANDOVER_COSTS, LEARNERS, SCENARIOS
 from skylane.validation import ConfigError, _Section, param
 
@@ -664,47 +664,3 @@ def _check_empty_tables(table: Mapping[str, Any], known: Mapping[str, Any], pref
         if not isinstance(known.get(key), Mapping):
             raise ConfigError(path, dict(value), f"a known config section of {prefix or '[root]'}")
         _check_empty_tables(value, known[key], path)
-
-
-def atomic_write(path: str | os.PathLike[str], write: Callable[[str], object]) -> Path:
-    """Write ``path`` atomically: ``write(tmp)`` fills a temporary file in the same folder, then ``os.replace``.
-
-    A crash never leaves half a file; the result gets the umask's usual permissions (mkstemp's are 0600).
-    """
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
-    os.close(fd)
-    try:
-        write(tmp)
-        umask = os.umask(0)
-        os.umask(umask)
-        os.chmod(tmp, 0o666 & ~umask)
-        # the data on disk before the rename, and the rename on disk after it: a power loss then leaves the old
-        # file or the new one, never an empty one
-        with open(tmp, "rb") as fh:
-            os.fsync(fh.fileno())
-        os.replace(tmp, path)
-        _fsync_dir(path.parent)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
-    return path
-
-
-def _fsync_dir(folder: Path) -> None:
-    try:
-        fd = os.open(folder, os.O_RDONLY)
-    except OSError:  # a platform without directory file descriptors (Windows)
-        return
-    try:
-        os.fsync(fd)
-    except OSError:
-        pass
-    finally:
-        os.close(fd)
-
-
-def atomic_write_text(path: str | os.PathLike[str], text: str) -> Path:
-    """Write ``text`` to ``path`` atomically (see :func:`atomic_write`)."""
-    return atomic_write(path, lambda tmp: Path(tmp).write_text(text))

@@ -154,7 +154,7 @@ def claim(folder: str | Path, recognise: Callable[[Path], bool], kind: str, opti
 def mark(folder: str | Path, kind: str) -> Path:
     """Write the marker into ``folder`` (created if absent): a folder skylane makes inside one of its own (a
     sweep cell's learner files), where no foreign file can be."""
-    from skylane.config import atomic_write_text
+    from skylane.files import atomic_write_text
 
     folder = Path(folder)
     if not (folder / MARKER).is_file():

@@ -29,7 +29,7 @@ from typing import Any
 import numpy as np
 import torch
 
-from skylane.config import atomic_write
+from skylane.files import atomic_write
 
 __all__ = [
     "CheckpointError",

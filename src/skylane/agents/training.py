@@ -45,7 +45,8 @@ from skylane.agents.checkpoint import (
     save_checkpoint,
     to_safe,
 )
-from skylane.config import ConfigError, SkylaneConfig, atomic_write_text, from_dict, save_config
+from skylane.config import ConfigError, SkylaneConfig, from_dict, save_config
+from skylane.files import atomic_write_text
 from skylane.folders import claim, is_training_folder
 
 __all__ = ["DeviceError", "TrainResult", "TrainingRun", "resolve_device", "train"]
@@ -341,7 +342,7 @@ def _run_paths(out_dir: str | Path, resume: bool) -> dict[str, Path]:
             f"{out_dir} already holds a training run: resume it (--resume) or choose another --out"
         )
     for name in (CHECKPOINT_FILE, METRICS_FILE, CONFIG_FILE):
-        # a write killed part-way (SIGKILL, power loss) leaves its temporary file (skylane.config.atomic_write)
+        # a write killed part-way (SIGKILL, power loss) leaves its temporary file (skylane.files.atomic_write)
         for stale in out_dir.glob(f".{name}.*.tmp"):
             stale.unlink(missing_ok=True)
     return paths

@@ -77,8 +77,9 @@ Stacked = Annotated[
 def _resumable(out: Path) -> Iterator[None]:
     """Ctrl-C, or SIGTERM (which the sweep turns into KeyboardInterrupt): say what is kept and how to go on; a
     folder another sweep holds, or one that cannot be written, is a runtime error (exit code 1), not a traceback."""
-    from skylane.experiments.store import DamagedFile, FolderLocked
+    from skylane.experiments.store import FolderLocked
     from skylane.experiments.sweep import sigterm_as_interrupt
+    from skylane.files import DamagedFile
     from skylane.folders import FolderNotOwned
 
     _check_out(out)

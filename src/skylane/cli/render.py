@@ -86,7 +86,7 @@ def render_command(
         _fail(f"cannot write {out}: {err}")
     typer.echo(f"{out}: {len(frames)} frames, {metrics['length']} slots")
     if frame is not None:
-        from skylane.config import atomic_write
+        from skylane.files import atomic_write
 
         png = iio.imwrite("<bytes>", frames[min(max(frame_slot, 0), len(frames) - 1)], extension=".png")
         try:

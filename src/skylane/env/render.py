@@ -19,7 +19,8 @@ from typing import Any
 
 import numpy as np
 
-from skylane.config import SkylaneConfig, atomic_write
+from skylane.config import SkylaneConfig
+from skylane.files import atomic_write
 
 # matplotlib (about 1 s to import) is imported where a renderer is built, not here: importing this module (the
 # PettingZoo view's render_mode, the render command) should not pay for it until a frame is drawn.

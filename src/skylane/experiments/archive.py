@@ -25,7 +25,7 @@ from dataclasses import dataclass
 from pathlib import Path, PurePosixPath
 from typing import Any
 
-from skylane.config import atomic_write, atomic_write_text
+from skylane.files import atomic_write, atomic_write_text
 
 __all__ = [
     "MANIFEST_FILE",

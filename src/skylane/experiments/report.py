@@ -13,9 +13,9 @@ from typing import Any
 
 import numpy as np
 
-from skylane.config import atomic_write_text
 from skylane.experiments.results import BOUND_METRICS, BOUND_PROXY, Results
 from skylane.experiments.stats import Interval, derived_interval
+from skylane.files import atomic_write_text
 
 __all__ = [
     "FAILS",

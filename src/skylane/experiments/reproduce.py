@@ -42,8 +42,9 @@ from skylane.experiments.panels import (
     Series,
 )
 from skylane.experiments.runner import RunCell, train_and_evaluate
-from skylane.experiments.store import ResultStore, code_commit, read_json, write_json
+from skylane.experiments.store import ResultStore, code_commit
 from skylane.experiments.sweep import SweepReport, run_sweep
+from skylane.files import read_json, write_json
 
 __all__ = [
     "BUDGETS",

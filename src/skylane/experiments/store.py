@@ -23,7 +23,6 @@ import csv
 import gzip
 import hashlib
 import io
-import json
 import math
 import os
 import socket
@@ -37,8 +36,8 @@ from pathlib import Path
 from typing import Any
 
 import skylane
-from skylane.config import atomic_write, atomic_write_text
 from skylane.experiments.grid import Cell
+from skylane.files import DamagedFile, atomic_write, atomic_write_text, read_json, write_json
 from skylane.folders import check_owned, claim, inside, is_results_folder
 
 __all__ = [
@@ -46,11 +45,9 @@ __all__ = [
     "POLICY_FILE",
     "WEIGHT_FILES",
     "CellOutcome",
-    "DamagedFile",
     "FolderLocked",
     "ResultStore",
     "code_commit",
-    "read_json",
     "read_rows",
     "rows_to_csv",
 ]
@@ -69,22 +66,8 @@ class FolderLocked(RuntimeError):
     """Another live process is writing the results folder (a second sweep would run every cell twice)."""
 
 
-class DamagedFile(ValueError):
-    """A file of a results folder that does not read (truncated, edited by hand): named, with what is wrong."""
-
-
 def _sha256(path: Path) -> str:
     return hashlib.sha256(path.read_bytes()).hexdigest()
-
-
-def read_json(path: Path) -> Any:
-    """A JSON file skylane wrote; one that does not parse raises DamagedFile naming it."""
-    try:
-        return json.loads(Path(path).read_text())
-    except (UnicodeDecodeError, ValueError) as err:
-        raise DamagedFile(
-            f"{path} is damaged (not the JSON skylane wrote: {err}); move it aside to go on"
-        ) from None
 
 
 def _git(*args: str) -> str:
@@ -184,25 +167,8 @@ def read_rows(path: Path) -> list[dict[str, Any]]:
         raise DamagedFile(f"{path} is damaged ({type(err).__name__}: {err or 'truncated'})") from None
 
 
-def _json_safe(value: Any) -> Any:
-    """Plain JSON data: numpy scalars to Python numbers, NaN/inf to None (JSON has neither)."""
-    if isinstance(value, dict):
-        return {str(k): _json_safe(v) for k, v in value.items()}
-    if isinstance(value, (list, tuple)):
-        return [_json_safe(v) for v in value]
-    if hasattr(value, "item") and callable(value.item):
-        value = value.item()
-    if isinstance(value, float) and not math.isfinite(value):
-        return None
-    return value
-
-
 def _without(row: dict[str, Any], keys: Iterable[str]) -> dict[str, Any]:
     return {k: v for k, v in row.items() if k not in keys}
-
-
-def write_json(path: Path, data: Any) -> Path:
-    return atomic_write_text(path, json.dumps(_json_safe(data), indent=2, sort_keys=True) + "\n")
 
 
 class ResultStore:

@@ -25,13 +25,14 @@ from typing import Any
 
 import numpy as np
 
-from skylane.config import ConfigError, SkylaneConfig, atomic_write_text, flat_table, from_dict, read_toml
+from skylane.config import ConfigError, SkylaneConfig, flat_table, from_dict, read_toml
 from skylane.experiments.executors import Executor
 from skylane.experiments.grid import Cell, _merge
 from skylane.experiments.results import BOUND_METRICS, BOUND_PROXY, Results, SeedValues
 from skylane.experiments.runner import RunCell, train_and_evaluate
-from skylane.experiments.store import ResultStore, write_json
+from skylane.experiments.store import ResultStore
 from skylane.experiments.sweep import SweepReport, run_sweep
+from skylane.files import atomic_write_text, write_json
 from skylane.folders import check_name
 
 __all__ = [
