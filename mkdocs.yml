@@ -43,6 +43,7 @@ nav:
       - skylane.baselines: api/baselines.md
       - skylane.oracle: api/oracle.md
       - skylane.experiments: api/experiments.md
+      - skylane.paper: api/paper.md
 
 markdown_extensions:
   - toc:

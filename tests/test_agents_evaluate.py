@@ -346,8 +346,8 @@ def test_a_checkpoint_keeps_what_its_policy_observes_under_another_config(tmp_pa
 
 
 def test_the_oracle_is_not_exact_under_exit_hysteresis():
-    from skylane.experiments.report import values_table
     from skylane.experiments.results import Results
+    from skylane.paper.report import values_table
 
     plain = evaluate(scenario(), make_policy("sdb"), 2, seed=0).summary
     hyst = evaluate(

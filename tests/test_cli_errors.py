@@ -29,7 +29,7 @@ def test_a_binary_config_is_named_by_every_command(tmp_path):
 
 
 def test_the_report_says_what_bit_identity_covers(tmp_path):
-    from skylane.experiments.report import render_report
+    from skylane.paper.report import render_report
 
     text = render_report([], {"machine": "AMD EPYC", "budget": {}}, {}, [])
     assert "Bit-identical results hold on the same CPU model only" in text and "AMD EPYC" in text

@@ -146,7 +146,7 @@ def test_committed_results_keep_their_cell_keys():
     import json
     from pathlib import Path
 
-    from skylane.experiments import reproduce, study
+    from skylane.paper import reproduce, study
 
     folders = json.loads((Path(__file__).parent / "fixtures" / "results" / "cell_folders.json").read_text())
     variants = study.load_variants()

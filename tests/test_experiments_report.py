@@ -1,4 +1,4 @@
-"""The claims table (skylane.experiments.report): verdict rules on synthetic intervals and data."""
+"""The claims table (skylane.paper.report): verdict rules on synthetic intervals and data."""
 
 from __future__ import annotations
 
@@ -9,7 +9,9 @@ import pytest
 
 from experiments_fakes import fake_run
 from skylane.experiments.grid import Cell
-from skylane.experiments.report import (
+from skylane.experiments.results import Results, SeedValues
+from skylane.experiments.stats import Interval
+from skylane.paper.report import (
     FAILS,
     HOLDS,
     INCONCLUSIVE,
@@ -23,9 +25,7 @@ from skylane.experiments.report import (
     verdict_positive,
     verdict_within,
 )
-from skylane.experiments.reproduce import Budget, reproduce_cells
-from skylane.experiments.results import Results, SeedValues
-from skylane.experiments.stats import Interval
+from skylane.paper.reproduce import Budget, reproduce_cells
 
 
 def iv(point, lo, hi, n=5):
@@ -165,7 +165,7 @@ def test_bound_values_use_own_trajectories_or_the_proxy_in_the_same_episodes():
 
 
 def test_feasibility_names_a_claim_the_model_rules_out():
-    from skylane.experiments.feasibility import feasibility
+    from skylane.paper.feasibility import feasibility
 
     evals, train = [], []
     for s in range(4):
@@ -192,7 +192,7 @@ def test_feasibility_names_a_claim_the_model_rules_out():
 
 def test_the_scenario_names_what_a_variant_changed_and_nothing_for_the_defaults():
     from skylane.config import SkylaneConfig, with_overrides
-    from skylane.experiments.report import _scenario
+    from skylane.paper.report import _scenario
 
     assert "changed from the defaults" not in _scenario(SkylaneConfig().to_dict())
     split = {"agent.dqn.branch_rewards": "split", "agent.dqn.value_streams": "per_branch"}

@@ -16,9 +16,9 @@ from skylane.cli.experiments import reproduce_command, sweep_command
 from skylane.config import SkylaneConfig, with_overrides
 from skylane.experiments.executors import InlineExecutor, LocalExecutor
 from skylane.experiments.grid import GridSpec
-from skylane.experiments.reproduce import FULL, QUICK, Budget, reproduce, reproduce_cells
 from skylane.experiments.store import ResultStore, read_rows
 from skylane.experiments.sweep import run_sweep
+from skylane.paper.reproduce import FULL, QUICK, Budget, reproduce, reproduce_cells
 
 PANELS = [f"fig{f}{p}" for f in (3, 4, 5) for p in "abc"] + ["bounds_a", "bounds_b"]
 
@@ -138,7 +138,7 @@ def test_interrupted_commands_say_how_to_resume(tmp_path, monkeypatch):
         raise KeyboardInterrupt("signal 15")
 
     monkeypatch.setattr("skylane.experiments.sweep.run_sweep", interrupted)
-    monkeypatch.setattr("skylane.experiments.reproduce.reproduce", interrupted)
+    monkeypatch.setattr("skylane.paper.reproduce.reproduce", interrupted)
     for args in (
         ["sweep", "--out", str(tmp_path), "--algo", "sdb", "--eval-episodes", "1", "--workers", "0"],
         ["reproduce", "--quick", "--out", str(tmp_path), "--workers", "0"],
@@ -241,7 +241,7 @@ def test_tiny_real_sweep_on_ray(tmp_path):
 def test_provenance_ignores_changes_to_the_results_it_writes(tmp_path, monkeypatch):
     import subprocess
 
-    from skylane.experiments import reproduce as rep
+    from skylane.paper import reproduce as rep
 
     repo = tmp_path / "repo"
     (repo / "results").mkdir(parents=True)

@@ -52,7 +52,7 @@ def test_a_name_is_refused_or_safe_as_a_path_a_csv_value_and_a_table_cell(tmp_pa
 @FAST
 @given(st.dictionaries(names, st.just({"config": {"agent": {"dqn": {"lr": 1e-3}}}}), min_size=1, max_size=3))
 def test_a_variants_file_loads_only_valid_names(tmp_path_factory, tables):
-    from skylane.experiments.study import load_variants
+    from skylane.paper.study import load_variants
 
     path = tmp_path_factory.mktemp("v") / "mine.toml"
     path.write_text(tomli_w.dumps(tables))

@@ -1,6 +1,7 @@
 """skylane's layers, read from the source (``ast``, nothing is imported): data flows one way, config -> radio /
-traffic / association -> env -> agents, baselines -> experiments -> cli (with bench beside experiments), and no
-model package imports anything above it; the module-level import graph has no cycle.
+traffic / association -> env -> agents, baselines -> experiments (the engine) -> paper (the reproduction and the
+study) -> cli (with bench beside experiments), and no model package imports anything above it; the module-level
+import graph has no cycle.
 
 Every ``import`` / ``from ... import`` counts, at module level or inside a function (a lazy import is a
 dependency too); only ``if TYPE_CHECKING:`` blocks are left out (they never run). Third-party imports are not
@@ -32,7 +33,7 @@ MODEL = (
     "files",
     "folders",
 )
-ABOVE_MODELS = ("skylane.cli", "skylane.bench", "skylane.experiments")
+ABOVE_MODELS = ("skylane.cli", "skylane.bench", "skylane.experiments", "skylane.paper")
 SIMULATOR = ("skylane.env", "skylane.agents", "skylane.baselines")
 
 
@@ -162,6 +163,16 @@ def test_radio_traffic_association_import_no_env_agents_or_baselines():
 def test_env_imports_no_agents_or_baselines():
     bad = _violations(("skylane.env",), ("skylane.agents", "skylane.baselines"))
     assert not bad, "\n".join(bad)
+
+
+def test_the_engine_imports_nothing_of_the_paper():
+    # skylane.experiments is the general engine (grids, sweeps, stores, statistics); the paper's reproduction and the
+    # study are built on it in skylane.paper, never the reverse, and neither imports the commands or the benchmarks
+    assert {"skylane.paper.study", "skylane.paper.reproduce"} <= set(modules())
+    bad = _violations(("skylane.experiments",), ("skylane.paper", "skylane.cli", "skylane.bench"))
+    bad += _violations(("skylane.paper",), ("skylane.cli", "skylane.bench"))
+    assert not bad, "\n".join(bad)
+    assert "skylane.experiments.sweep" in graph()["skylane.paper.study"]
 
 
 def test_validation_is_a_leaf():

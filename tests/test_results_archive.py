@@ -15,11 +15,11 @@ import typer
 from typer.testing import CliRunner
 
 from skylane.cli import results_app
-from skylane.experiments import study as study_module
 from skylane.experiments.archive import MANIFEST_FILE, ArchiveError, read_manifest, restore
 from skylane.experiments.executors import InlineExecutor
 from skylane.experiments.runner import POLICY_FILE
-from skylane.experiments.study import StudyBudget, load_variants, run_study
+from skylane.paper import study as study_module
+from skylane.paper.study import StudyBudget, load_variants, run_study
 
 COMMAND = "skylane study ablations --out docs/results/tiny"  # the command both reports record
 BUDGET = StudyBudget(

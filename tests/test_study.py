@@ -14,9 +14,9 @@ from experiments_fakes import fake_run
 from skylane.cli.experiments import reproduce_command, study_ablations_command
 from skylane.experiments.executors import InlineExecutor
 from skylane.experiments.grid import Cell
-from skylane.experiments.reproduce import Budget, reproduce_cells
 from skylane.experiments.results import Results, SeedValues
-from skylane.experiments.study import (
+from skylane.paper.reproduce import Budget, reproduce_cells
+from skylane.paper.study import (
     RULES,
     StudyBudget,
     Variant,

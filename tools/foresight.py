@@ -30,8 +30,8 @@ from skylane.config import ConfigError, SkylaneConfig, load_config
 from skylane.env.core import AerialHighwayCore
 from skylane.experiments.grid import Cell
 from skylane.experiments.stats import iqm
-from skylane.experiments.study import TARGET_SPEED
 from skylane.oracle import best_comm_return, lookahead_comm_return
+from skylane.paper.study import TARGET_SPEED
 
 
 def trajectories(config: SkylaneConfig, episodes: int, seed: int):

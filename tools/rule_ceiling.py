@@ -33,8 +33,8 @@ from skylane.baselines import make_policy
 from skylane.config import ConfigError, SkylaneConfig, load_config, with_overrides
 from skylane.experiments.grid import Cell
 from skylane.experiments.stats import iqm
-from skylane.experiments.study import TARGET_SPEED
 from skylane.files import atomic_write_text
+from skylane.paper.study import TARGET_SPEED
 
 KEYS = ("comm_optimality", "ho_rate", "transport_return", "collision_rate")
 

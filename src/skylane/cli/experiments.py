@@ -276,7 +276,7 @@ def reproduce_command(
     """Re-run the paper's Fig. 3, 4 and 5 experiments, draw every panel and write OUT/REPORT.md, which says
     claim by claim (docs/MODEL.md section 9) whether it holds. Re-running the same command resumes it;
     --report-only looks at a run in progress."""
-    from skylane.experiments.reproduce import FULL, QUICK, reproduce
+    from skylane.paper.reproduce import FULL, QUICK, reproduce
 
     if quick and full:
         _fail("choose one of --quick and --full")
@@ -290,7 +290,7 @@ def reproduce_command(
         budget = dataclasses.replace(budget, name=f"{budget.name} (modified)", **changes)
     base = None
     if variant is not None or variants is not None:
-        from skylane.experiments.study import load_variants
+        from skylane.paper.study import load_variants
 
         try:
             known = load_variants(variants)
@@ -331,8 +331,8 @@ def reproduce_command(
         finally:
             if executor is not None:
                 executor.close()
-    from skylane.experiments.report import evaluate_claims
     from skylane.experiments.results import Results
+    from skylane.paper.report import evaluate_claims
 
     claims = evaluate_claims(Results.from_dir(out), budget.n_bs_values)
     figures = out / "figures"
@@ -401,7 +401,7 @@ def study_ablations_command(
 ):
     """Train BDDQN under each variant (a named set of config overrides: skylane's own, and --variants FILE) and
     measure it against the oracle's bounds beside SDB, A3 and A3@vmax: OUT/REPORT.md, OUT/summary.json, figures."""
-    from skylane.experiments.study import FULL, QUICK, load_variants, run_study
+    from skylane.paper.study import FULL, QUICK, load_variants, run_study
 
     if quick and full:
         _fail("choose one of --quick and --full")

@@ -90,7 +90,7 @@ class Cell:
     episodes: int
     eval_episodes: int
     base: SkylaneConfig = field(default_factory=SkylaneConfig, compare=True, repr=False)
-    variant: str = ""  # the name of the base config in a study (skylane.experiments.study); "" elsewhere
+    variant: str = ""  # the name of the base config in a study (skylane.paper.study); "" elsewhere
 
     def __post_init__(self) -> None:
         _check_algo(self.algo, "algorithm")

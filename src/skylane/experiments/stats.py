@@ -41,9 +41,7 @@ __all__ = [
 LEVEL = 0.95
 N_BOOT = 4000
 _CHUNK_ELEMENTS = 4_000_000  # resampled values held at once (32 MB of float64)
-STATISTIC = (
-    "iqm"  # the across-seed statistic of the claims (skylane.experiments.report) and their feasibility
-)
+STATISTIC = "iqm"  # the across-seed statistic of the claims (skylane.paper.report) and their feasibility
 
 
 def iqm(x: np.ndarray, axis: int = -1) -> np.ndarray:

@@ -21,9 +21,9 @@ from pathlib import Path
 
 import numpy as np
 
-from skylane.experiments.panels import Experiment, Panel
 from skylane.experiments.results import BOUND_METRICS, Results
 from skylane.experiments.stats import bootstrap_band, bootstrap_ci, moving_average
+from skylane.paper.panels import Experiment, Panel
 
 __all__ = ["draw_panel", "write_figures"]
 

@@ -30,7 +30,11 @@ import skylane
 from skylane.config import SkylaneConfig
 from skylane.experiments.executors import Executor
 from skylane.experiments.grid import Cell, unique_cells
-from skylane.experiments.panels import (
+from skylane.experiments.runner import RunCell, train_and_evaluate
+from skylane.experiments.store import ResultStore, code_commit
+from skylane.experiments.sweep import SweepReport, run_sweep
+from skylane.files import read_json, write_json
+from skylane.paper.panels import (
     COMM,
     HO,
     NAMES,
@@ -41,10 +45,6 @@ from skylane.experiments.panels import (
     Panel,
     Series,
 )
-from skylane.experiments.runner import RunCell, train_and_evaluate
-from skylane.experiments.store import ResultStore, code_commit
-from skylane.experiments.sweep import SweepReport, run_sweep
-from skylane.files import read_json, write_json
 
 __all__ = [
     "BUDGETS",
@@ -289,9 +289,9 @@ def _reproduce(
     population,
     stacked,
 ) -> tuple[SweepReport, Path]:
-    from skylane.experiments.figures import write_figures
-    from skylane.experiments.report import write_report
     from skylane.experiments.results import Results
+    from skylane.paper.figures import write_figures
+    from skylane.paper.report import write_report
 
     start = time.perf_counter()
     out_dir = Path(out_dir)

@@ -388,7 +388,7 @@ def render_report(
     feasible: Sequence[Any] = (),
 ) -> str:
     """The Markdown text of REPORT.md (``values``: the rows of :func:`values_table`; ``feasible``: one
-    skylane.experiments.feasibility.Feasibility per claim)."""
+    skylane.paper.feasibility.Feasibility per claim)."""
     budget = meta.get("budget", {})
     lines = [
         "# skylane reproduction of Yan et al. 2023 (Figs. 3-5)",
@@ -605,7 +605,7 @@ def write_report(
     from skylane.config import SkylaneConfig
 
     out_dir = Path(out_dir)
-    from skylane.experiments.feasibility import feasibility
+    from skylane.paper.feasibility import feasibility
 
     claims = evaluate_claims(results, budget.n_bs_values)
     rel = [str(Path(p).resolve().relative_to(out_dir.resolve())) for p in figures]

@@ -69,7 +69,7 @@ def _on(source: str) -> str:
 
 
 def feasibility(results: Results, n_bs_values: Sequence[int] = (5, 10, 15, 20, 25)) -> list[Feasibility]:
-    """One :class:`Feasibility` per claim of skylane.experiments.report.evaluate_claims."""
+    """One :class:`Feasibility` per claim of skylane.paper.report.evaluate_claims."""
     ev, bound, late = results.eval_values, results.bound_values, results.late_train_values
     out: list[Feasibility] = []
 

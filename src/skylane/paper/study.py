@@ -199,7 +199,7 @@ def _seed_values(results: Results, metric: str, group: str, n_bs: int):
 
 
 def _ci(results: Results, metric: str, group: str, n_bs: int):
-    from skylane.experiments.report import derived_interval
+    from skylane.paper.report import derived_interval
 
     return derived_interval(lambda a: a, [_seed_values(results, metric, group, n_bs)])
 
@@ -290,7 +290,7 @@ def seed_misses(
 
 
 def _table(results: Results, groups: Sequence[str], n_bs_values: Sequence[int]) -> list[str]:
-    from skylane.experiments.report import oracle_mark
+    from skylane.paper.report import oracle_mark
 
     lines = [
         "| variant | BSs | seeds | " + " | ".join(name for _, name, _, _ in METRICS) + " |",
@@ -320,7 +320,7 @@ def write_study_report(
     groups: Sequence[str],
     figures: Sequence[Path],
 ) -> tuple[Path, list[dict[str, Any]], list[dict[str, Any]]]:
-    from skylane.experiments.report import ORACLE_NOTE, _fmt_s, _md_cell, commits_note, damaged_note
+    from skylane.paper.report import ORACLE_NOTE, _fmt_s, _md_cell, commits_note, damaged_note
 
     rows = summary_rows(results, groups, budget.n_bs_values)
     by_cell = {v.name: seed_misses(results, v.name, budget.n_bs_values) for v in variants}
@@ -422,7 +422,7 @@ def write_study_report(
 
 
 def _panels(groups: Sequence[str]):
-    from skylane.experiments.reproduce import HO, OPTIMALITY, YLABEL, Panel, Series
+    from skylane.paper.reproduce import HO, OPTIMALITY, YLABEL, Panel, Series
 
     series = tuple(Series(g.replace("a3@vmax", "A3@vmax").replace("sdb", "SDB").replace("a3", "A3"), g,
                           TARGET_SPEED, 0) for g in groups)  # fmt: skip
@@ -469,7 +469,7 @@ def run_study(
     ``population``, ``stacked``: train the learned cells as populations (:func:`~skylane.experiments.sweep.run_sweep`);
     ``base``: the scenario every cell starts from, the variants' overrides on top and the rules under it (default:
     the paper's; e.g. the spatially consistent channel)."""
-    from skylane.experiments.report import _changed
+    from skylane.paper.report import _changed
 
     start = time.perf_counter()
     out_dir = Path(out_dir)
@@ -499,8 +499,8 @@ def _study(
     stacked,
     changed,
 ):
-    from skylane.experiments.figures import write_panels
-    from skylane.experiments.reproduce import _compute_seconds, cell_commits, provenance
+    from skylane.paper.figures import write_panels
+    from skylane.paper.reproduce import _compute_seconds, cell_commits, provenance
 
     if report_only:
         store = ResultStore(out_dir)
