@@ -18,7 +18,7 @@ from skylane.baselines import A3Policy, RulePolicy, l3_filter, make_policy, ttt_
 from skylane.config import ConfigError, SkylaneConfig, load_config, with_overrides
 from skylane.env.core import AerialHighwayCore
 from skylane.experiments.grid import Cell
-from skylane.paper.reproduce import FULL
+from skylane.paper.budget import PAPER as FULL
 
 CELLS = Path(__file__).parents[1] / "docs" / "results" / "full" / "cells"
 OFFSETS = (0.0, 1.0, 2.0, 3.0, 4.0, 5.0, 6.0)

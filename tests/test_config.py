@@ -147,6 +147,7 @@ def test_committed_results_keep_their_cell_keys():
     from pathlib import Path
 
     from skylane.paper import reproduce, study
+    from skylane.paper.budget import BUDGETS
 
     folders = json.loads((Path(__file__).parent / "fixtures" / "results" / "cell_folders.json").read_text())
     variants = study.load_variants()
@@ -154,15 +155,21 @@ def test_committed_results_keep_their_cell_keys():
     def names(cells):
         return sorted(f"{c.label}-{c.key}" for c in cells)
 
-    assert names(reproduce.reproduce_cells(reproduce.FULL)) == folders["full"]
+    assert names(reproduce.reproduce_cells(BUDGETS["reproduce"]["full"])) == folders["full"]
     headline = variants["serving_split_event_forecast2_c1_x30"].config()
-    assert names(reproduce.reproduce_cells(reproduce.FULL, headline)) == folders["full_forecast2_c1_x30"]
+    assert (
+        names(reproduce.reproduce_cells(BUDGETS["reproduce"]["full"], headline))
+        == folders["full_forecast2_c1_x30"]
+    )
     fc30 = (
         "serving_split_event_trend_c1",
         "serving_split_event_forecast2_c1_x10",
         "serving_split_event_forecast2_c1_x30",
     )
-    assert names(study.study_cells([variants[n] for n in fc30], study.FULL)) == folders["ablations/full_fc30"]
+    assert (
+        names(study.study_cells([variants[n] for n in fc30], BUDGETS["study"]["full"]))
+        == folders["ablations/full_fc30"]
+    )
 
 
 def test_an_empty_table_that_names_no_section_is_refused():

@@ -11,6 +11,7 @@ from experiments_fakes import fake_run
 from skylane.experiments.grid import Cell
 from skylane.experiments.results import Results, SeedValues
 from skylane.experiments.stats import Interval
+from skylane.paper.budget import Budget
 from skylane.paper.report import (
     FAILS,
     HOLDS,
@@ -25,7 +26,7 @@ from skylane.paper.report import (
     verdict_positive,
     verdict_within,
 )
-from skylane.paper.reproduce import Budget, reproduce_cells
+from skylane.paper.reproduce import reproduce_cells
 
 
 def iv(point, lo, hi, n=5):

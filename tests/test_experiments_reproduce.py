@@ -18,7 +18,10 @@ from skylane.experiments.executors import InlineExecutor, LocalExecutor
 from skylane.experiments.grid import GridSpec
 from skylane.experiments.store import ResultStore, read_rows
 from skylane.experiments.sweep import run_sweep
-from skylane.paper.reproduce import FULL, QUICK, Budget, reproduce, reproduce_cells
+from skylane.paper.budget import BUDGETS, Budget
+from skylane.paper.reproduce import reproduce, reproduce_cells
+
+FULL, QUICK = BUDGETS["reproduce"]["full"], BUDGETS["reproduce"]["quick"]
 
 PANELS = [f"fig{f}{p}" for f in (3, 4, 5) for p in "abc"] + ["bounds_a", "bounds_b"]
 
@@ -241,7 +244,7 @@ def test_tiny_real_sweep_on_ray(tmp_path):
 def test_provenance_ignores_changes_to_the_results_it_writes(tmp_path, monkeypatch):
     import subprocess
 
-    from skylane.paper import reproduce as rep
+    from skylane.paper import provenance as rep
 
     repo = tmp_path / "repo"
     (repo / "results").mkdir(parents=True)
@@ -293,3 +296,17 @@ def test_sweep_and_reproduce_print_json(tmp_path):
         _app(), ["sweep", "--out", str(tmp_path / "s"), "--algo", "sdb", "--backend", "slurm"]
     )
     assert res.exit_code == 2 and "slurm" in res.output
+
+
+def test_one_budget_table_serves_the_reproduction_and_the_study(tmp_path):
+    from skylane.paper.budget import N_BS, N_BS_ENDS, PAPER
+
+    study = BUDGETS["study"]["full"]
+    assert FULL is PAPER and FULL.n_bs_values == N_BS and QUICK.n_bs_values == N_BS_ENDS
+    assert (study.episodes, study.seeds, study.eval_episodes) == (PAPER.episodes, PAPER.seeds, PAPER.eval_episodes)
+    assert study.n_bs_values == N_BS_ENDS
+    # a study's record has no smooth_window (it draws no curves), a reproduction's has
+    assert "smooth_window" not in study.record() and FULL.record()["smooth_window"] == 50
+    assert QUICK.changed(seeds=None) is QUICK and QUICK.changed(seeds=4).name == "quick (modified)"
+    with pytest.raises(ValueError, match="smooth_window"):
+        reproduce(tmp_path / "r", BUDGETS["study"]["quick"], progress=False)

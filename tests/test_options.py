@@ -243,7 +243,8 @@ def test_cap_caps_the_vmax_rule_at_v():
 def test_options_at_their_defaults_keep_every_committed_cell_key():
     import json
 
-    from skylane.paper.reproduce import FULL, reproduce_cells
+    from skylane.paper.budget import PAPER as FULL
+    from skylane.paper.reproduce import reproduce_cells
 
     fixture = Path(__file__).parent / "fixtures" / "results" / "cell_folders.json"
     cells = reproduce_cells(FULL)

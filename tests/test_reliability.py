@@ -501,10 +501,11 @@ def test_report_only_takes_no_write_lock_and_writes_no_marker(tmp_path):
     import fcntl
 
     from skylane.folders import MARKER
-    from skylane.paper.study import StudyBudget, load_variants, run_study, study_cells
+    from skylane.paper.budget import Budget
+    from skylane.paper.study import load_variants, run_study, study_cells
 
     variants = [load_variants()["paper"]]
-    budget = StudyBudget("t", episodes=2, seeds=1, eval_episodes=1, n_bs_values=(5,))
+    budget = Budget("t", episodes=2, seeds=1, eval_episodes=1, n_bs_values=(5,))
     run_sweep(
         study_cells(variants, budget), tmp_path, run_cell=fake_run, executor=InlineExecutor(), progress=False
     )
@@ -589,10 +590,11 @@ def test_a_cell_folder_linked_out_of_the_results_is_refused_in_one_line(tmp_path
 
 def test_damaged_json_is_a_damaged_cell_or_a_one_line_error(tmp_path):
     from skylane.cli import app
-    from skylane.paper.study import StudyBudget, load_variants, run_study, study_cells
+    from skylane.paper.budget import Budget
+    from skylane.paper.study import load_variants, run_study, study_cells
 
     variants = [load_variants()["paper"]]
-    budget = StudyBudget("t", episodes=2, seeds=1, eval_episodes=1, n_bs_values=(5,))
+    budget = Budget("t", episodes=2, seeds=1, eval_episodes=1, n_bs_values=(5,))
     cells = study_cells(variants, budget)
     run_sweep(cells, tmp_path, run_cell=fake_run, executor=InlineExecutor(), progress=False)
     store = ResultStore(tmp_path)

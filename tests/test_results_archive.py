@@ -19,12 +19,11 @@ from skylane.experiments.archive import MANIFEST_FILE, ArchiveError, read_manife
 from skylane.experiments.executors import InlineExecutor
 from skylane.experiments.runner import POLICY_FILE
 from skylane.paper import study as study_module
-from skylane.paper.study import StudyBudget, load_variants, run_study
+from skylane.paper.budget import Budget
+from skylane.paper.study import load_variants, run_study
 
 COMMAND = "skylane study ablations --out docs/results/tiny"  # the command both reports record
-BUDGET = StudyBudget(
-    "tiny", episodes=1, seeds=1, eval_episodes=2, n_bs_values=(5,)
-)  # the smallest learned cell
+BUDGET = Budget("tiny", episodes=1, seeds=1, eval_episodes=2, n_bs_values=(5,))  # the smallest learned cell
 
 
 def _git(cwd: Path, *args: str) -> str:

@@ -15,10 +15,10 @@ from skylane.cli.experiments import reproduce_command, study_ablations_command
 from skylane.experiments.executors import InlineExecutor
 from skylane.experiments.grid import Cell
 from skylane.experiments.results import Results, SeedValues
-from skylane.paper.reproduce import Budget, reproduce_cells
+from skylane.paper.budget import Budget
+from skylane.paper.reproduce import reproduce_cells
 from skylane.paper.study import (
     RULES,
-    StudyBudget,
     Variant,
     goal_check,
     load_variants,
@@ -57,7 +57,7 @@ def test_a_users_variants_extend_and_replace_skylanes(tmp_path):
 
 def test_the_study_cells():
     variants = [load_variants()[name] for name in ("paper", "stable")]
-    budget = StudyBudget("t", episodes=4, seeds=2, eval_episodes=3, n_bs_values=(5, 15))
+    budget = Budget("t", episodes=4, seeds=2, eval_episodes=3, n_bs_values=(5, 15))
     cells = study_cells(variants, budget, bdqn=("stable",))
     # per seed and BS count: bddqn x 2 variants, bdqn x 1, 3 rules
     assert len(cells) == 2 * 2 * (2 + 1 + 3) and len({c.key for c in cells}) == len(cells)
@@ -73,7 +73,7 @@ def test_the_study_cells():
 
 def test_a_study_end_to_end_with_a_fake_runner(tmp_path):
     variants = [load_variants()[name] for name in ("paper", "per_event")]
-    budget = StudyBudget("t", episodes=5, seeds=3, eval_episodes=3, n_bs_values=(5, 25))
+    budget = Budget("t", episodes=5, seeds=3, eval_episodes=3, n_bs_values=(5, 25))
     sweep, report = run_study(
         tmp_path, variants, budget, executor=InlineExecutor(), run_cell=fake_run, progress=False, command="t"
     )
@@ -183,7 +183,7 @@ def test_the_commands(tmp_path):
 
 def test_report_only_reports_on_the_finished_cells(tmp_path):
     variants = [load_variants()["paper"]]
-    budget = StudyBudget("t", episodes=4, seeds=2, eval_episodes=2, n_bs_values=(5,))
+    budget = Budget("t", episodes=4, seeds=2, eval_episodes=2, n_bs_values=(5,))
     cells = study_cells(variants, budget)
     from skylane.experiments.sweep import run_sweep
 
@@ -297,7 +297,7 @@ def test_a_study_on_another_base_config_runs_every_cell_there_and_says_so(tmp_pa
 
     spatial = with_overrides(SkylaneConfig(), {"radio.shadowing": "spatial", "radio.los_mode": "spatial"})
     variants = [load_variants()[name] for name in ("paper", "serving_split_event_forecast2_c1_x30_exact")]
-    budget = StudyBudget("t", episodes=2, seeds=1, eval_episodes=2, n_bs_values=(5,))
+    budget = Budget("t", episodes=2, seeds=1, eval_episodes=2, n_bs_values=(5,))
     cells = study_cells(variants, budget, base=spatial)
     assert all(
         c.config().radio.shadowing == "spatial" and c.config().radio.los_mode == "spatial" for c in cells

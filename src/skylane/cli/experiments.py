@@ -3,7 +3,6 @@ skylane.cli). Heavy modules are imported inside the functions, so that ``skylane
 
 from __future__ import annotations
 
-import dataclasses
 import json
 import shlex
 import sys
@@ -16,9 +15,14 @@ from typing import Annotated
 import typer
 
 from skylane.cli.common import MAX_EPISODES, _fail, load_scenario
+from skylane.paper.budget import BUDGETS, PAPER, Budget
 from skylane.registry import LEARNERS, POLICIES, TRANSPORTS
 
 __all__ = ["reproduce_command", "study_ablations_command", "sweep_command"]
+
+
+def _sizes(budget: Budget) -> str:
+    return f"{budget.episodes} episodes, {budget.seeds} seeds"
 
 
 MAX_SEEDS = 1000  # more seeds than a CLI flag takes is a typo: a sweep of 29 cells per seed would never end
@@ -240,7 +244,7 @@ def reproduce_command(
     quick: Annotated[
         bool, typer.Option("--quick", help="the reduced budget (< 10 min on 2 cores); default")
     ] = False,
-    full: Annotated[bool, typer.Option("--full", help="the paper's budget: 2000 episodes, 5 seeds")] = False,
+    full: Annotated[bool, typer.Option("--full", help=f"the paper's budget: {_sizes(PAPER)}")] = False,
     episodes: BudgetEpisodes = None,
     seeds: BudgetSeeds = None,
     eval_episodes: BudgetEvalEpisodes = None,
@@ -276,18 +280,12 @@ def reproduce_command(
     """Re-run the paper's Fig. 3, 4 and 5 experiments, draw every panel and write OUT/REPORT.md, which says
     claim by claim (docs/MODEL.md section 9) whether it holds. Re-running the same command resumes it;
     --report-only looks at a run in progress."""
-    from skylane.paper.reproduce import FULL, QUICK, reproduce
+    from skylane.paper.reproduce import reproduce
 
     if quick and full:
         _fail("choose one of --quick and --full")
-    budget = FULL if full else QUICK
-    changes = {
-        k: v
-        for k, v in (("episodes", episodes), ("seeds", seeds), ("eval_episodes", eval_episodes))
-        if v is not None
-    }
-    if changes:
-        budget = dataclasses.replace(budget, name=f"{budget.name} (modified)", **changes)
+    budget = BUDGETS["reproduce"]["full" if full else "quick"]
+    budget = budget.changed(episodes=episodes, seeds=seeds, eval_episodes=eval_episodes)
     base = None
     if variant is not None or variants is not None:
         from skylane.paper.study import load_variants
@@ -359,9 +357,10 @@ def reproduce_command(
 def study_ablations_command(
     out: Annotated[Path, typer.Option(help="results folder (re-running resumes it)")],
     quick: Annotated[
-        bool, typer.Option("--quick", help="the screening budget: 300 episodes, 2 seeds (default)")
+        bool,
+        typer.Option("--quick", help=f"the screening budget: {_sizes(BUDGETS['study']['quick'])} (default)"),
     ] = False,
-    full: Annotated[bool, typer.Option("--full", help="the paper's budget: 2000 episodes, 5 seeds")] = False,
+    full: Annotated[bool, typer.Option("--full", help=f"the paper's budget: {_sizes(PAPER)}")] = False,
     variants: Annotated[
         Path | None,
         typer.Option(help="a TOML file of variants beside skylane's own (same names replace them)"),
@@ -376,7 +375,11 @@ def study_ablations_command(
     seeds: BudgetSeeds = None,
     eval_episodes: BudgetEvalEpisodes = None,
     n_bs: Annotated[
-        list[int] | None, typer.Option("--n-bs", help="BS counts (repeatable; default 5, 15, 25)")
+        list[int] | None,
+        typer.Option(
+            "--n-bs",
+            help=f"BS counts (repeatable; default {', '.join(map(str, BUDGETS['study']['quick'].n_bs_values))})",
+        ),
     ] = None,
     backend: Backend = "local",
     address: Address = None,
@@ -401,7 +404,7 @@ def study_ablations_command(
 ):
     """Train BDDQN under each variant (a named set of config overrides: skylane's own, and --variants FILE) and
     measure it against the oracle's bounds beside SDB, A3 and A3@vmax: OUT/REPORT.md, OUT/summary.json, figures."""
-    from skylane.paper.study import FULL, QUICK, load_variants, run_study
+    from skylane.paper.study import load_variants, run_study
 
     if quick and full:
         _fail("choose one of --quick and --full")
@@ -417,19 +420,9 @@ def study_ablations_command(
     if unknown:
         _fail(f"--variant {sorted(unknown)} unknown: allowed {', '.join(known)}")
     chosen = [known[name] for name in only] if only else list(known.values())
-    budget = FULL if full else QUICK
-    changes = {
-        k: v
-        for k, v in (
-            ("episodes", episodes),
-            ("seeds", seeds),
-            ("eval_episodes", eval_episodes),
-            ("n_bs_values", tuple(n_bs) if n_bs else None),
-        )
-        if v is not None
-    }
-    if changes:
-        budget = dataclasses.replace(budget, name=f"{budget.name} (modified)", **changes)
+    budget = BUDGETS["study"]["full" if full else "quick"].changed(
+        episodes=episodes, seeds=seeds, eval_episodes=eval_episodes, n_bs_values=tuple(n_bs) if n_bs else None
+    )
     base = load_scenario(config, {}) if config else None  # a bad file fails here, before any worker starts
     try:
         if report_only and not (out / "cells").is_dir():

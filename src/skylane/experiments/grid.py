@@ -37,6 +37,7 @@ __all__ = [
     "GridSpec",
     "is_baseline",
     "load_grid",
+    "merge_tables",
 ]
 
 BASELINES = POLICIES
@@ -262,17 +263,17 @@ def load_grid(path: str | Path) -> GridSpec:
             raise ValueError(f"{path}: [grid] config = {grid['config']!r} must be the path of a config file")
         base_path = (path.parent / grid.pop("config")).resolve()
         base_dict = read_toml(base_path)
-    base_dict = _merge(base_dict, data.get("config", {}))
+    base_dict = merge_tables(base_dict, data.get("config", {}))
     if isinstance(grid.get("seeds"), int):
         grid["seeds"] = list(range(grid["seeds"]))
     return GridSpec(base=from_dict(SkylaneConfig, base_dict), **grid)
 
 
-def _merge(a: Mapping[str, Any], b: Mapping[str, Any]) -> dict[str, Any]:
+def merge_tables(a: Mapping[str, Any], b: Mapping[str, Any]) -> dict[str, Any]:
     """Nested dict ``a`` updated by ``b`` (tables merged key by key)."""
     out = dict(a)
     for k, v in b.items():
-        out[k] = _merge(out[k], v) if isinstance(v, Mapping) and isinstance(out.get(k), Mapping) else v
+        out[k] = merge_tables(out[k], v) if isinstance(v, Mapping) and isinstance(out.get(k), Mapping) else v
     return out
 
 

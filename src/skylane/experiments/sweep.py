@@ -32,7 +32,7 @@ from skylane.experiments.runner import (
 )
 from skylane.experiments.store import ResultStore
 
-__all__ = ["SweepReport", "run_sweep", "sigterm_as_interrupt"]
+__all__ = ["SweepReport", "recorded_sweep", "run_sweep", "sigterm_as_interrupt"]
 
 
 @dataclass
@@ -50,6 +50,21 @@ class SweepReport:
     @property
     def ok(self) -> bool:
         return not self.failed
+
+
+def recorded_sweep(cells: Sequence[Cell], out_dir: str | Path) -> SweepReport:
+    """What ``out_dir`` holds of ``cells``, running nothing (a report drawn with ``--report-only``): the done cells
+    as skipped, the failed ones (recorded as failed and not done since: ResultStore.is_failed), the damaged ones;
+    the tidy tables rebuilt over the done cells."""
+    store = ResultStore(out_dir)
+    sweep = SweepReport(
+        total=len(cells),
+        skipped=[c.key for c in cells if store.is_done(c)],
+        failed=[c.key for c in cells if store.is_failed(c)],
+        damaged=[f"{c.label}: {why}" for c, why in store.damaged(cells)],
+    )
+    sweep.tables = store.consolidate(cells)
+    return sweep
 
 
 def _progress(enabled: bool):

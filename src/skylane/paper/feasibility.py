@@ -19,6 +19,7 @@ import numpy as np
 
 from skylane.experiments.results import BOUND_PROXY, Results, SeedValues
 from skylane.experiments.stats import Interval, derived_interval
+from skylane.paper.budget import N_BS
 
 __all__ = ["Feasibility", "feasibility"]
 
@@ -68,7 +69,7 @@ def _on(source: str) -> str:
     )
 
 
-def feasibility(results: Results, n_bs_values: Sequence[int] = (5, 10, 15, 20, 25)) -> list[Feasibility]:
+def feasibility(results: Results, n_bs_values: Sequence[int] = N_BS) -> list[Feasibility]:
     """One :class:`Feasibility` per claim of skylane.paper.report.evaluate_claims."""
     ev, bound, late = results.eval_values, results.bound_values, results.late_train_values
     out: list[Feasibility] = []

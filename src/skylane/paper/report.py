@@ -16,16 +16,27 @@ import numpy as np
 from skylane.experiments.results import BOUND_METRICS, BOUND_PROXY, Results
 from skylane.experiments.stats import Interval, derived_interval
 from skylane.files import atomic_write_text
+from skylane.paper.budget import N_BS
 
 __all__ = [
     "FAILS",
     "HOLDS",
     "INCONCLUSIVE",
+    "METRICS",
+    "ORACLE_NOTE",
     "Claim",
     "Comparison",
+    "changed_from_defaults",
     "combine",
+    "commits_note",
+    "damaged_note",
     "derived_interval",
     "evaluate_claims",
+    "fmt_seconds",
+    "md_cell",
+    "metric_cell",
+    "metric_header",
+    "oracle_mark",
     "verdict_below",
     "verdict_matches",
     "verdict_positive",
@@ -162,7 +173,7 @@ def _slope_change(x: np.ndarray) -> Callable[..., np.ndarray]:
     return fn
 
 
-def evaluate_claims(results: Results, n_bs_values: Sequence[int] = (5, 10, 15, 20, 25)) -> list[Claim]:
+def evaluate_claims(results: Results, n_bs_values: Sequence[int] = N_BS) -> list[Claim]:
     """The paper's claims (docs/MODEL.md section 9), each measured on ``results`` and given a verdict."""
     ev, late = results.eval_values, results.late_train_values
     claims: list[Claim] = []
@@ -311,24 +322,48 @@ def evaluate_claims(results: Results, n_bs_values: Sequence[int] = (5, 10, 15, 2
     return claims
 
 
-def _md_cell(text: str) -> str:
+def md_cell(text: str) -> str:
     return text.replace("|", "\\|")
 
 
-def _fmt_s(seconds: float) -> str:
+def fmt_seconds(seconds: float) -> str:
     seconds = float(seconds or 0.0)
     return f"{seconds:.0f} s ({seconds / 60:.1f} min)" if seconds < 7200 else f"{seconds / 3600:.2f} h"
 
 
-VALUE_METRICS = (
-    ("transport_return", "transport return", 1.0, ""),
-    ("comm_return", "comm return", 1.0, ""),
-    ("comm_optimality", "comm optimality", 100.0, "%"),
-    ("ho_rate", "HO rate", 100.0, "%"),
-    ("min_ho_rate", "HO floor", 100.0, "%"),
-    ("collision_rate", "collisions / UAV", 1.0, ""),
-    ("outage", "outage", 100.0, "%"),
+# How each metric reads in the reports' tables (the reproduction's and the study's): its column name, the scale and
+# the unit it is shown in. Every share (of the optimum, of UAV-slots, of UAVs) is in percent.
+METRICS: dict[str, tuple[str, float, str]] = {
+    "transport_return": ("transport return", 1.0, ""),
+    "comm_return": ("comm return", 1.0, ""),
+    "comm_optimality": ("comm optimality", 100.0, "%"),
+    "comm_optimality_episode": ("comm opt. (episode)", 100.0, "%"),
+    "ho_rate": ("HO rate", 100.0, "%"),
+    "min_ho_rate": ("HO floor", 100.0, "%"),
+    "collision_rate": ("collisions / UAV", 100.0, "%"),
+    "outage": ("outage", 100.0, "%"),
+}
+# the columns of the reproduction's table of measured values
+VALUE_COLUMNS = (
+    "transport_return",
+    "comm_return",
+    "comm_optimality",
+    "ho_rate",
+    "min_ho_rate",
+    "collision_rate",
+    "outage",
 )
+
+
+def metric_header(columns: Sequence[str]) -> str:
+    """The column names of ``columns`` (METRICS), as the cells of a Markdown header row."""
+    return " | ".join(METRICS[m][0] for m in columns)
+
+
+def metric_cell(ci: Interval, metric: str) -> str:
+    """``ci`` of ``metric`` as a table shows it (METRICS: scale, unit; three significant digits)."""
+    _, scale, unit = METRICS[metric]
+    return ci.format(scale, 3, unit)
 
 
 def oracle_mark(exactness: str) -> str:
@@ -357,14 +392,12 @@ def values_table(results: Results) -> list[str]:
             for a, v, n in zip(table["algo"], table["target_speed"], table["n_bs"], strict=True)
         }
     )
-    header = (
-        "| algorithm | v (m/s) | BSs | seeds | " + " | ".join(name for _, name, _, _ in VALUE_METRICS) + " |"
-    )
-    lines = [header, "|---" * (4 + len(VALUE_METRICS)) + "|"]
+    header = "| algorithm | v (m/s) | BSs | seeds | " + metric_header(VALUE_COLUMNS) + " |"
+    lines = [header, "|---" * (4 + len(VALUE_COLUMNS)) + "|"]
     for algo, v, n in groups:
         cells = []
         seeds = 0
-        for metric, _, scale, unit in VALUE_METRICS:
+        for metric in VALUE_COLUMNS:
             source = "own"
             if metric in BOUND_METRICS:
                 values, source = results.bound_values(metric, algo, v, n)
@@ -372,7 +405,7 @@ def values_table(results: Results) -> list[str]:
                 values = results.eval_values(metric, algo, v, n)
             ci = derived_interval(lambda a: a, [values])
             seeds = max(seeds, ci.n if metric not in BOUND_METRICS else 0)
-            cells.append(ci.format(scale, 3, unit) + (" †" if source != "own" and ci.n else ""))
+            cells.append(metric_cell(ci, metric) + (" †" if source != "own" and ci.n else ""))
             if metric == "comm_optimality" and ci.n:
                 cells[-1] += oracle_mark(results.oracle_exactness(algo, v, n))
         lines.append(f"| {algo} | {v:g} | {n} | {seeds} | " + " | ".join(cells) + " |")
@@ -400,9 +433,9 @@ def render_report(
         "kernels) differs between CPU models and vendors, so another machine reproduces the statistics, not the "
         "bits; a verdict whose interval touches its bound can flip (the quick budget's claims 2 and 5 did, between "
         "an Intel and an AMD host).  ",
-        f"Wall time: {_fmt_s(meta.get('wall_s', 0.0))} for this invocation "
-        f"(sweep {_fmt_s(meta.get('sweep_wall_s'))}){_total_wall(meta)}; the cells' own compute time adds "
-        f"up to {_fmt_s(meta.get('cell_compute_s', 0.0))}.",
+        f"Wall time: {fmt_seconds(meta.get('wall_s', 0.0))} for this invocation "
+        f"(sweep {fmt_seconds(meta.get('sweep_wall_s'))}){_total_wall(meta)}; the cells' own compute time adds "
+        f"up to {fmt_seconds(meta.get('cell_compute_s', 0.0))}.",
         "",
         *_partial_banner(meta),
         "## Scenario and budget",
@@ -427,7 +460,7 @@ def render_report(
     for c in claims:
         measured = "<br>".join(f"{x.label}: {x.measured} — {x.verdict}" for x in c.comparisons) or "no data"
         lines.append(
-            f"| {c.number} | {_md_cell(c.text)} ({c.figure}) | {_md_cell(c.paper)} | {_md_cell(measured)} | "
+            f"| {c.number} | {md_cell(c.text)} ({c.figure}) | {md_cell(c.paper)} | {md_cell(measured)} | "
             f"**{c.verdict}** |"
         )
     lines += ["", "What each claim measures:", ""]
@@ -449,7 +482,7 @@ def render_report(
         ]
         for f in feasible:
             lines.append(
-                f"| {f.number} | {_md_cell(text.get(f.number, ''))} | **{f.verdict}** | {_md_cell(f.why)} |"
+                f"| {f.number} | {md_cell(text.get(f.number, ''))} | **{f.verdict}** | {md_cell(f.why)} |"
             )
     if values:
         lines += [
@@ -489,7 +522,7 @@ def render_report(
     return "\n".join(lines) + "\n"
 
 
-def _changed(config_dict: dict[str, Any]) -> str:
+def changed_from_defaults(config_dict: dict[str, Any]) -> str:
     """The base config's values that differ from skylane's defaults (a ``--variant``'s overrides), in words; "" for
     the paper-faithful defaults, whose reports keep their rows."""
     from skylane.config import SkylaneConfig, flat_table, from_dict
@@ -509,7 +542,7 @@ def _changed(config_dict: dict[str, Any]) -> str:
 def _scenario(config_dict: dict[str, Any]) -> dict[str, Any]:
     c = config_dict
     area = f"{c['area']['width_m']:g} m x {c['area']['height_m']:g} m"
-    changed = _changed(c)
+    changed = changed_from_defaults(c)
     return {
         **({"changed from the defaults": changed} if changed else {}),
         "area": f"{area}, BSs re-drawn uniformly at every reset" if c["bs"]["layout"] == "random" else area,
@@ -541,7 +574,7 @@ def _total_wall(meta: dict[str, Any]) -> str:
     n = meta.get("invocations", 0)
     if n <= 1 and meta.get("sweep_wall_total_s", 0.0) <= meta.get("sweep_wall_s", 0.0) + 1.0:
         return ""
-    total = _fmt_s(meta.get("sweep_wall_total_s"))
+    total = fmt_seconds(meta.get("sweep_wall_total_s"))
     runs = "the sweep that ran it" if n == 1 else f"the sweeps of all {n} invocations that ran it"
     return f"; {runs} took {total} (`invocations.json`: each, with its machine)"
 
@@ -590,7 +623,7 @@ def damaged_note(meta: dict[str, Any]) -> str:
     damaged = meta.get("cells_damaged") or []
     if not damaged:
         return ""
-    return f" ({len(damaged)} of them damaged, reported as missing: {'; '.join(map(_md_cell, damaged))})"
+    return f" ({len(damaged)} of them damaged, reported as missing: {'; '.join(map(md_cell, damaged))})"
 
 
 def write_report(

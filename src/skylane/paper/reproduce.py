@@ -17,23 +17,20 @@ The cells of the three figures overlap (BDDQN at v = 10 with 15 BSs is in all of
 
 from __future__ import annotations
 
-import os
-import platform
 import sys
 import time
-from dataclasses import asdict, dataclass
 from datetime import datetime, timezone
 from pathlib import Path
 from typing import Any
 
-import skylane
 from skylane.config import SkylaneConfig
 from skylane.experiments.executors import Executor
 from skylane.experiments.grid import Cell, unique_cells
 from skylane.experiments.runner import RunCell, train_and_evaluate
-from skylane.experiments.store import ResultStore, code_commit
-from skylane.experiments.sweep import SweepReport, run_sweep
+from skylane.experiments.store import ResultStore
+from skylane.experiments.sweep import SweepReport, recorded_sweep, run_sweep
 from skylane.files import read_json, write_json
+from skylane.paper.budget import BUDGETS, Budget
 from skylane.paper.panels import (
     COMM,
     HO,
@@ -45,12 +42,9 @@ from skylane.paper.panels import (
     Panel,
     Series,
 )
+from skylane.paper.provenance import cell_commits, compute_seconds, machine, provenance
 
 __all__ = [
-    "BUDGETS",
-    "FULL",
-    "QUICK",
-    "Budget",
     "Experiment",
     "Panel",
     "Series",
@@ -58,31 +52,6 @@ __all__ = [
     "reproduce",
     "reproduce_cells",
 ]
-
-PAPER_N_BS = (5, 10, 15, 20, 25)
-
-
-@dataclass(frozen=True)
-class Budget:
-    """How much to run: training episodes per learned cell, seeds per configuration, evaluation episodes per
-    cell, the moving-average window of the learning curves, and the BS counts of Fig. 5."""
-
-    name: str
-    episodes: int
-    seeds: int
-    eval_episodes: int
-    smooth_window: int
-    n_bs_values: tuple[int, ...] = PAPER_N_BS
-
-
-# The full budget is docs/MODEL.md section 9's. The quick one is sized from measured cell times on 2 shared cores (a
-# learned training episode costs about 0.4 s: 40 slots, one gradient step each) so that the whole
-# `reproduce --quick` (9 learned configurations and 3 SDB ones, 3 seeds each) ends within 10 minutes; it keeps
-# 3 seeds (the report's minimum for a verdict) and drops 10 and 20 BSs from Fig. 5 rather than seeds or
-# episodes. Evaluation runs 32 env copies at once, so 32 evaluation episodes cost about as much as one.
-FULL = Budget("full", episodes=2000, seeds=5, eval_episodes=64, smooth_window=50)
-QUICK = Budget("quick", episodes=60, seeds=3, eval_episodes=32, smooth_window=10, n_bs_values=(5, 15, 25))
-BUDGETS = {"quick": QUICK, "full": FULL}
 
 
 def experiments(budget: Budget) -> list[Experiment]:
@@ -217,24 +186,9 @@ def reproduce_cells(budget: Budget, base: SkylaneConfig | None = None) -> list[C
     return unique_cells(cells)
 
 
-def provenance(command: str, out_dir: str | Path | None = None) -> dict[str, object]:
-    """Where a result came from: the command, skylane's version and git commit, the machine.
-
-    The commit counts as dirty for changes to tracked files outside ``out_dir`` only: a run whose results are
-    committed (docs/results) changes its own tracked files, which says nothing about the code that made them.
-    """
-    return {
-        "command": command,
-        "skylane": skylane.__version__,
-        "commit": code_commit(out_dir),
-        "python": platform.python_version(),
-        "machine": _machine(),
-    }
-
-
 def reproduce(
     out_dir: str | Path,
-    budget: Budget = QUICK,
+    budget: Budget = BUDGETS["reproduce"]["quick"],
     executor: Executor | None = None,
     run_cell: RunCell = train_and_evaluate,
     progress: bool = True,
@@ -258,6 +212,10 @@ def reproduce(
 
     ``population``, ``stacked``: train the learned cells as populations (:func:`~skylane.experiments.sweep.run_sweep`).
     """
+    if budget.smooth_window is None:  # a study's budget: it draws no learning curves
+        raise ValueError(
+            f"budget {budget.name!r} has no smooth_window: the reproduction's learning curves need one"
+        )
     with ResultStore(out_dir).writing(report_only and not reevaluate):
         return _reproduce(
             out_dir,
@@ -297,14 +255,7 @@ def _reproduce(
     out_dir = Path(out_dir)
     cells = reproduce_cells(budget, base)
     if report_only:
-        store = ResultStore(out_dir)
-        sweep = SweepReport(
-            total=len(cells),
-            skipped=[c.key for c in cells if store.is_done(c)],
-            failed=[c.key for c in cells if store.is_failed(c) and not store.is_done(c)],
-        )
-        sweep.damaged = [f"{c.label}: {why}" for c, why in store.damaged(cells)]
-        sweep.tables = store.consolidate(cells)
+        sweep = recorded_sweep(cells, out_dir)
     else:
         started, sweep = time.time(), None
         done_before = _done(out_dir, cells)
@@ -329,7 +280,7 @@ def _reproduce(
     figures = write_figures(results, experiments(budget), out_dir / "figures", budget.smooth_window)
     meta = {
         **provenance(command or " ".join(["skylane", *sys.argv[1:]]), out_dir),
-        "budget": asdict(budget),
+        "budget": budget.record(),
         "cells": len(cells),
         "cells_done": len(sweep.ran) + len(sweep.skipped),
         "cells_failed": len(sweep.failed),
@@ -339,7 +290,7 @@ def _reproduce(
         "invocations": len(invocations),
         "sweep_wall_total_s": sum(float(i["wall_s"]) for i in invocations),
         "wall_s": time.perf_counter() - start,
-        "cell_compute_s": _compute_seconds(out_dir, cells),
+        "cell_compute_s": compute_seconds(out_dir, cells),
         "failed_cells": [c.label for c in cells if c.key in set(sweep.failed)],
         **({"reevaluated": reevaluated} if reevaluated else {}),
     }
@@ -369,7 +320,7 @@ def _reevaluate(out_dir: Path, cells: list[Cell], progress: bool) -> dict[str, A
         rows, diff = out
         note = {
             "utc": datetime.now(timezone.utc).isoformat(timespec="seconds"),
-            "machine": _machine(),
+            "machine": machine(),
             "max_abs_diff": diff,
         }
         from skylane.agents.evaluation import summarise
@@ -395,18 +346,6 @@ def _done(out_dir: Path, cells: list[Cell]) -> int:
     return sum(store.is_done(c) for c in cells)
 
 
-def _machine() -> str:
-    """The CPU's name (Linux: /proc/cpuinfo), architecture, core count and OS: a resumed run's invocations may
-    run on different machines, whose speeds differ, and the log and the report say which ran what."""
-    cpu = platform.processor()
-    try:
-        with open("/proc/cpuinfo") as fh:
-            cpu = next((ln.split(":", 1)[1].strip() for ln in fh if ln.startswith("model name")), cpu)
-    except OSError:
-        pass
-    return ", ".join(x for x in (cpu, platform.machine(), f"{os.cpu_count()} cores", platform.system()) if x)
-
-
 def _log_invocation(out_dir: Path, started: float, sweep: SweepReport | None, finished: int) -> None:
     """Append this invocation to ``invocations.json``; ``finished``: the cells it completed (also when it was
     interrupted, when ``sweep`` is None)."""
@@ -416,24 +355,7 @@ def _log_invocation(out_dir: Path, started: float, sweep: SweepReport | None, fi
         "interrupted": sweep is None,
         "cells_ran": finished,
         "cells_failed": None if sweep is None else len(sweep.failed),
-        "machine": _machine(),
+        "machine": machine(),
     }
     out_dir.mkdir(parents=True, exist_ok=True)
     write_json(out_dir / INVOCATIONS_FILE, [*_invocations(out_dir), entry])
-
-
-def cell_commits(out_dir: Path, cells: list[Cell]) -> dict[str, int]:
-    """The finished cells per commit of the code that ran them ("" where result.json records none)."""
-    store = ResultStore(out_dir)
-    counts: dict[str, int] = {}
-    for cell in cells:
-        if store.is_done(cell):
-            commit = str(store.read_result(cell).get("commit") or "")
-            counts[commit] = counts.get(commit, 0) + 1
-    return counts
-
-
-def _compute_seconds(out_dir: Path, cells: list[Cell]) -> float:
-    """Sum of the cells' own wall times (over the runs that produced them, resumed sweeps included)."""
-    store = ResultStore(out_dir)
-    return sum(float(store.read_result(c).get("wall_s") or 0.0) for c in cells if store.is_done(c))

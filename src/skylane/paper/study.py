@@ -16,7 +16,6 @@ seeds; rule rows named sdb, a3, a3@vmax) and ``study.json`` (provenance, budget,
 
 from __future__ import annotations
 
-import dataclasses
 import time
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
@@ -27,19 +26,31 @@ import numpy as np
 
 from skylane.config import ConfigError, SkylaneConfig, flat_table, from_dict, read_toml
 from skylane.experiments.executors import Executor
-from skylane.experiments.grid import Cell, _merge
+from skylane.experiments.grid import Cell, merge_tables
 from skylane.experiments.results import BOUND_METRICS, BOUND_PROXY, Results, SeedValues
 from skylane.experiments.runner import RunCell, train_and_evaluate
+from skylane.experiments.stats import derived_interval
 from skylane.experiments.store import ResultStore
-from skylane.experiments.sweep import SweepReport, run_sweep
+from skylane.experiments.sweep import SweepReport, recorded_sweep, run_sweep
 from skylane.files import atomic_write_text, write_json
 from skylane.folders import check_name
+from skylane.paper.budget import BUDGETS, Budget
+from skylane.paper.panels import HO, OPTIMALITY, YLABEL, Panel, Series
+from skylane.paper.provenance import cell_commits, compute_seconds, provenance
+from skylane.paper.report import (
+    ORACLE_NOTE,
+    changed_from_defaults,
+    commits_note,
+    damaged_note,
+    fmt_seconds,
+    md_cell,
+    metric_cell,
+    metric_header,
+    oracle_mark,
+)
 
 __all__ = [
-    "FULL",
-    "QUICK",
     "RULES",
-    "StudyBudget",
     "Variant",
     "load_variants",
     "run_study",
@@ -73,7 +84,7 @@ class Variant:
     def config(self, base: SkylaneConfig | None = None) -> SkylaneConfig:
         """``base`` (default: the paper's) with this variant's overrides, validated."""
         try:
-            return from_dict(SkylaneConfig, _merge((base or SkylaneConfig()).to_dict(), self.overrides))
+            return from_dict(SkylaneConfig, merge_tables((base or SkylaneConfig()).to_dict(), self.overrides))
         except ConfigError as err:
             raise ValueError(f"variant {self.name!r}: {err}") from None
 
@@ -105,25 +116,9 @@ def load_variants(path: str | Path | None = None) -> dict[str, Variant]:
     return variants
 
 
-@dataclass(frozen=True)
-class StudyBudget:
-    """Training episodes per learned cell, seeds, evaluation episodes per cell, BS counts."""
-
-    name: str
-    episodes: int
-    seeds: int
-    eval_episodes: int
-    n_bs_values: tuple[int, ...] = (5, 15, 25)
-
-
-# quick: a screening budget (weak evidence, about 2 min per cell with two workers); full: the paper's
-QUICK = StudyBudget("quick", episodes=300, seeds=2, eval_episodes=32)
-FULL = StudyBudget("full", episodes=2000, seeds=5, eval_episodes=64)
-
-
 def study_cells(
     variants: Sequence[Variant],
-    budget: StudyBudget,
+    budget: Budget,
     bdqn: Sequence[str] = (),
     base: SkylaneConfig | None = None,
 ) -> list[Cell]:
@@ -159,14 +154,15 @@ def study_cells(
 
 
 # ------------------------------------------------------------------------------------------------------- results
-METRICS = (
-    ("comm_optimality", "comm optimality", 100.0, "%"),
-    ("comm_optimality_episode", "comm opt. (episode)", 100.0, "%"),
-    ("comm_return", "comm return", 1.0, ""),
-    ("ho_rate", "HO rate", 100.0, "%"),
-    ("min_ho_rate", "HO floor", 100.0, "%"),
-    ("transport_return", "transport return", 1.0, ""),
-    ("collision_rate", "collisions / UAV", 100.0, "%"),
+# the columns of the study's table of measured values (their names, scales and units: skylane.paper.report.METRICS)
+COLUMNS = (
+    "comm_optimality",
+    "comm_optimality_episode",
+    "comm_return",
+    "ho_rate",
+    "min_ho_rate",
+    "transport_return",
+    "collision_rate",
 )
 
 
@@ -199,8 +195,6 @@ def _seed_values(results: Results, metric: str, group: str, n_bs: int):
 
 
 def _ci(results: Results, metric: str, group: str, n_bs: int):
-    from skylane.paper.report import derived_interval
-
     return derived_interval(lambda a: a, [_seed_values(results, metric, group, n_bs)])
 
 
@@ -209,7 +203,7 @@ def summary_rows(results: Results, groups: Sequence[str], n_bs_values: Sequence[
     rows = []
     for group in groups:
         for n_bs in n_bs_values:
-            cis = {metric: _ci(results, metric, group, n_bs) for metric, *_ in METRICS}
+            cis = {metric: _ci(results, metric, group, n_bs) for metric in COLUMNS}
             seeds = max(ci.n for ci in cis.values())
             if not seeds:
                 continue
@@ -290,20 +284,16 @@ def seed_misses(
 
 
 def _table(results: Results, groups: Sequence[str], n_bs_values: Sequence[int]) -> list[str]:
-    from skylane.paper.report import oracle_mark
-
     lines = [
-        "| variant | BSs | seeds | " + " | ".join(name for _, name, _, _ in METRICS) + " |",
-        "|---" * (3 + len(METRICS)) + "|",
+        "| variant | BSs | seeds | " + metric_header(COLUMNS) + " |",
+        "|---" * (3 + len(COLUMNS)) + "|",
     ]
     for group in groups:
         for n_bs in n_bs_values:
-            cis = [_ci(results, metric, group, n_bs) for metric, *_ in METRICS]
+            cis = [_ci(results, metric, group, n_bs) for metric in COLUMNS]
             seeds = max(ci.n for ci in cis)
             if seeds:
-                cells = [
-                    ci.format(scale, 3, unit) for ci, (_, _, scale, unit) in zip(cis, METRICS, strict=True)
-                ]
+                cells = [metric_cell(ci, metric) for ci, metric in zip(cis, COLUMNS, strict=True)]
                 cells[0] += oracle_mark(
                     results.oracle_exactness(group, TARGET_SPEED, n_bs)
                 )  # comm optimality
@@ -315,13 +305,11 @@ def write_study_report(
     out_dir: Path,
     results: Results,
     variants: Sequence[Variant],
-    budget: StudyBudget,
+    budget: Budget,
     meta: Mapping[str, Any],
     groups: Sequence[str],
     figures: Sequence[Path],
 ) -> tuple[Path, list[dict[str, Any]], list[dict[str, Any]]]:
-    from skylane.paper.report import ORACLE_NOTE, _fmt_s, _md_cell, commits_note, damaged_note
-
     rows = summary_rows(results, groups, budget.n_bs_values)
     by_cell = {v.name: seed_misses(results, v.name, budget.n_bs_values) for v in variants}
     goals = [goal_check(rows, v.name, budget.n_bs_values, by_cell[v.name][1]) for v in variants]
@@ -342,8 +330,8 @@ def write_study_report(
         f"Command: `{meta.get('command', '')}`  ",
         f"skylane {meta.get('skylane', '')}, commit `{meta.get('commit', 'unknown')}`  ",
         f"Machine: {meta.get('machine', '')}, Python {meta.get('python', '')}  ",
-        f"Wall time: {_fmt_s(meta.get('wall_s', 0.0))} for this invocation; the cells' own compute adds up to "
-        f"{_fmt_s(meta.get('cell_compute_s', 0.0))}. Cells: {meta.get('cells_done')} of {meta.get('cells')} done, "
+        f"Wall time: {fmt_seconds(meta.get('wall_s', 0.0))} for this invocation; the cells' own compute adds up to "
+        f"{fmt_seconds(meta.get('cell_compute_s', 0.0))}. Cells: {meta.get('cells_done')} of {meta.get('cells')} done, "
         f"{meta.get('cells_failed', 0)} failed{damaged_note(meta)}{commits_note(meta)}.",
         "",
         f"Budget `{budget.name}`: BDDQN (BDQN where named) at v = {TARGET_SPEED:g} m/s, {budget.episodes} training "
@@ -369,7 +357,7 @@ def write_study_report(
         "",
         "| variant | what it changes | overrides |",
         "|---|---|---|",
-        *[f"| {v.name} | {_md_cell(v.doc)} | `{_md_cell(v.describe())}` |" for v in variants],
+        *[f"| {v.name} | {md_cell(v.doc)} | `{md_cell(v.describe())}` |" for v in variants],
         "",
         "## The goal",
         "",
@@ -421,9 +409,7 @@ def write_study_report(
     return path, rows, goals
 
 
-def _panels(groups: Sequence[str]):
-    from skylane.paper.reproduce import HO, OPTIMALITY, YLABEL, Panel, Series
-
+def _panels(groups: Sequence[str]) -> tuple[Panel, ...]:
     series = tuple(Series(g.replace("a3@vmax", "A3@vmax").replace("sdb", "SDB").replace("a3", "A3"), g,
                           TARGET_SPEED, 0) for g in groups)  # fmt: skip
     return (
@@ -452,7 +438,7 @@ def _panels(groups: Sequence[str]):
 def run_study(
     out_dir: str | Path,
     variants: Sequence[Variant],
-    budget: StudyBudget = QUICK,
+    budget: Budget = BUDGETS["study"]["quick"],
     bdqn: Sequence[str] = (),
     executor: Executor | None = None,
     run_cell: RunCell = train_and_evaluate,
@@ -469,12 +455,10 @@ def run_study(
     ``population``, ``stacked``: train the learned cells as populations (:func:`~skylane.experiments.sweep.run_sweep`);
     ``base``: the scenario every cell starts from, the variants' overrides on top and the rules under it (default:
     the paper's; e.g. the spatially consistent channel)."""
-    from skylane.paper.report import _changed
-
     start = time.perf_counter()
     out_dir = Path(out_dir)
     cells = study_cells(variants, budget, bdqn, base)
-    changed = _changed(base.to_dict()) if base is not None else ""
+    changed = changed_from_defaults(base.to_dict()) if base is not None else ""
     with ResultStore(out_dir).writing(report_only):
         return _study(
             out_dir, cells, variants, budget, bdqn, executor, run_cell, progress, command, retry_failed, start,
@@ -500,17 +484,9 @@ def _study(
     changed,
 ):
     from skylane.paper.figures import write_panels
-    from skylane.paper.reproduce import _compute_seconds, cell_commits, provenance
 
     if report_only:
-        store = ResultStore(out_dir)
-        sweep = SweepReport(
-            total=len(cells),
-            skipped=[c.key for c in cells if store.is_done(c)],
-            failed=[c.key for c in cells if store.is_failed(c)],
-        )
-        sweep.damaged = [f"{c.label}: {why}" for c, why in store.damaged(cells)]
-        sweep.tables = store.consolidate(cells)
+        sweep = recorded_sweep(cells, out_dir)
     else:
         sweep = run_sweep(
             cells,
@@ -527,7 +503,7 @@ def _study(
     figures = write_panels(results, _panels(groups), out_dir / "figures", budget.n_bs_values)
     meta = {
         **provenance(command, out_dir),
-        "budget": dataclasses.asdict(budget),
+        "budget": budget.record(),
         "variants": {v.name: {"doc": v.doc, "overrides": v.overrides} for v in variants},
         **(
             {"base_changed": changed} if changed else {}
@@ -537,7 +513,7 @@ def _study(
         "cells_failed": len(sweep.failed),
         "cells_damaged": sweep.damaged,
         "cell_commits": cell_commits(out_dir, cells),
-        "cell_compute_s": _compute_seconds(out_dir, cells),
+        "cell_compute_s": compute_seconds(out_dir, cells),
         "wall_s": time.perf_counter() - start,
     }
     report, rows, goals = write_study_report(out_dir, results, variants, budget, meta, groups, figures)
