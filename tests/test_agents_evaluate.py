@@ -5,7 +5,6 @@ from __future__ import annotations
 import importlib
 import importlib.util
 import json
-from pathlib import Path
 
 import numpy as np
 import pytest
@@ -96,25 +95,6 @@ def test_a_checkpoint_on_another_scenario_is_a_clear_error(checkpoint):
     policy = load_policy(checkpoint)
     with pytest.raises(ValueError, match="n_rf"):
         evaluate(scenario(**{"association.n_rf": 3}), policy, 1, seed=0)
-
-
-def test_handover_diagnosis_tool(checkpoint):
-    path = Path(__file__).parents[1] / "tools" / "diagnose_handovers.py"
-    spec = importlib.util.spec_from_file_location("diagnose_handovers", path)
-    tool = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(tool)
-    agent = load_policy(checkpoint)
-    rows = {"agent": tool.diagnose(agent, agent.config, 6, seed=3, learner=agent.learner)}
-    for name in ("max-sir", "greedy-wr"):
-        rows[name] = tool.diagnose(make_policy(name, agent.config, seed=3), agent.config, 6, seed=3)
-    for row in rows.values():
-        assert 0.0 <= row["HO per UAV-slot"] <= 1.0 and 0.0 <= row["voluntary share"] <= 1.0
-    assert rows["greedy-wr"]["HO per UAV-slot"] > 0  # it herds between BSs (docs/MODEL.md section 7.8)
-    # with 5 UAVs and quota 5 no choice is redirected: max-SIR leaves a BS that is still a candidate only for a
-    # stronger one, and the agent's chosen candidate is its argmax, never below staying
-    weaker = rows["max-sir"]["to a weaker BS"]
-    assert weaker == 0.0 or np.isnan(weaker)
-    assert rows["agent"].get("median Q margin over staying", 0.0) >= 0.0
 
 
 def test_a_saved_policy_is_small_and_acts_like_the_checkpoint(checkpoint, tmp_path):

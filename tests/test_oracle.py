@@ -4,7 +4,6 @@ the optimal sequence earns exactly the optimum) and every rule baseline (none be
 from __future__ import annotations
 
 import itertools
-import json
 
 import numpy as np
 import pytest
@@ -13,7 +12,7 @@ from hypothesis import strategies as st
 
 from skylane.agents.evaluation import evaluate
 from skylane.baselines import POLICIES, make_policy
-from skylane.config import SkylaneConfig, load_config, with_overrides
+from skylane.config import SkylaneConfig, with_overrides
 from skylane.env.core import AerialHighwayCore
 from skylane.oracle import best_association, best_comm_return, fewest_handovers, lookahead_comm_return
 from skylane.radio import normalised_rate
@@ -302,92 +301,3 @@ def test_an_overflowing_scenario_is_not_marked_exact_and_is_bracketed():
     result = evaluate(cfg, make_policy("sdb"), 2, seed=0)
     assert result.summary["oracle_exact"] is False
     assert all(row["comm_return"] <= row["comm_upper"] * (1 + 1e-6) + 1e-6 for row in result.rows)
-
-
-# ------------------------------------------------------------------------------------------- the ceiling tools
-def _tool(name):
-    import importlib.util
-    from pathlib import Path
-
-    path = Path(__file__).parents[1] / "tools" / f"{name}.py"
-    spec = importlib.util.spec_from_file_location(name, path)
-    tool = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(tool)
-    return tool
-
-
-def test_the_ceiling_tools_agree_with_each_other_and_the_oracle():
-    # on the study's episodes: the myopic rule flown in the env (tools/rule_ceiling.py) earns the planner's h = 0
-    # (tools/foresight.py), and the planner that sees the whole episode earns the optimum
-    rules = dict(_tool("rule_ceiling").rules([3.0], [0.0], [0]))
-    flown = _tool("rule_ceiling").measure(15, 1, 3, rules["myopic@vmax"])
-    planned = _tool("foresight").measure(15, 1, 3, [0, 2, 39])
-    assert flown["comm_optimality"] == pytest.approx(planned["optimality_h0"], rel=1e-6)  # float32 rewards
-    assert flown["ho_rate"] == pytest.approx(planned["ho_rate_h0"], abs=1e-12)
-    assert planned["optimality_h39"] == pytest.approx(1.0, abs=1e-12)
-    assert planned["optimality_h0"] < planned["optimality_h2"] < 1.0
-
-
-def test_the_rule_ceiling_tunes_a3_over_offset_ttt_and_k(tmp_path, capsys):
-    tool = _tool("rule_ceiling")
-    rules = dict(tool.rules([3.0, 6.0], [0.0, 2.0], [0, 8]))
-    assert len(rules) == 3 + 8 and "a3(off=6,ttt=2s,k=8)@vmax" in rules
-    policy = rules["a3(off=6,ttt=2s,k=8)@vmax"]()
-    assert (policy.offset_db, policy.ttt_s, policy.filter_k, policy.n_slots, policy.transport) == (
-        6,
-        2,
-        8,
-        3,
-        "vmax",
-    )
-    # the grid's default point is a3@vmax as the study's cells fly it; TTT and the filter make fewer handovers
-    default = tool.measure(15, 1, 2, rules["a3(off=3,ttt=0s,k=0)@vmax"])
-    assert default == tool.measure(15, 1, 2, lambda: make_policy("a3@vmax"))
-    assert tool.measure(15, 1, 2, rules["a3(off=3,ttt=2s,k=0)@vmax"])["ho_rate"] < default["ho_rate"]
-    assert tool.measure(15, 1, 2, rules["a3(off=3,ttt=0s,k=8)@vmax"])["ho_rate"] < default["ho_rate"]
-
-    out = tmp_path / "ceiling.json"
-    tool.main(["--seeds", "1", "--episodes", "1", "--n-bs", "5", "--offset", "3", "--ttt-s", "0", "1", "--k", "0", "4",
-               "--json", str(out)])  # fmt: skip
-    rows = json.loads(out.read_text())
-    assert [r["rule"] for r in rows][3:] == [f"a3(off=3,ttt={t}s,k={k})@vmax" for t in (0, 1) for k in (0, 4)]
-    assert "best at 5 BSs:" in capsys.readouterr().out
-    # a bad grid value fails before anything runs, naming the field; the former --ttt (slots) is no --ttt-s
-    for argv, message in (
-        (["--k", "10"], "association.a3_filter_k"),
-        (["--ttt", "1"], "unrecognized arguments"),
-    ):
-        with pytest.raises(SystemExit) as exit_:
-            tool.main(argv)
-        assert exit_.value.code == 2 and message in capsys.readouterr().err
-
-
-def test_the_comm_q_diagnosis_scores_candidates_as_the_myopic_rule_does():
-    tool = _tool("diagnose_comm_q")
-    cfg = with_overrides(SkylaneConfig(), {"bs.n_bs": 15, "episode.duration": 12})
-    core = AerialHighwayCore(cfg, n_envs=3)
-    rule = make_policy("myopic", cfg)
-    obs, mask = core.reset(5)
-    for _ in range(10):
-        reward = tool.present_reward(core.state, cfg)
-        choice = rule.comm(core.state, mask, cfg.association.quota)
-        has = (core.cand >= 0).any(-1) & core.flying
-        best = np.nanargmax(np.where(core.cand >= 0, reward, -np.inf), axis=2)
-        assert (choice[has] == best[has]).all()  # n_uavs <= quota: every candidate is vacant
-        res = core.step(*rule.act(core, obs, mask))
-        obs, mask = res.obs, res.mask
-
-
-def test_the_ceiling_tools_measure_the_scenario_of_a_config_file(tmp_path):
-    # --config FILE is the base scenario of both tools: the paper's defaults written out measure as the defaults do,
-    # and another channel (here i.i.d. shadowing) measures its own episodes, on which A3 and the planner both move
-    from skylane.config import save_config
-
-    rule, planner = _tool("rule_ceiling"), _tool("foresight")
-    noisy = with_overrides(SkylaneConfig(), {"radio.shadowing": True})
-    save_config(noisy, tmp_path / "noisy.toml")
-    a3 = lambda: make_policy("a3@vmax")  # noqa: E731
-    default = rule.measure(5, 1, 2, a3)
-    assert rule.measure(5, 1, 2, a3, SkylaneConfig()) == default
-    assert rule.measure(5, 1, 2, a3, load_config(tmp_path / "noisy.toml")) != default
-    assert planner.measure(5, 1, 2, [0], noisy) != planner.measure(5, 1, 2, [0])

@@ -1,8 +1,8 @@
 """The ``skylane`` command line (typer): every command of skylane, above the packages it drives.
 
 Each command lives in the module of its subject (``config``, ``plot``, ``bench``, ``agents``: train and evaluate,
-``render``, ``experiments``: sweep, reproduce and study ablations, ``results``: list, restore, prune); they share :mod:`.common` (one way to fail, one
-way to load a scenario). Heavy modules are imported inside each command, so ``--help`` is instant.
+``render``, ``experiments``: sweep, reproduce and study ablations, ``diagnose``: the study's diagnostics,
+``results``: list, restore, prune); they share :mod:`.common` (one way to fail, one way to load a scenario). Heavy modules are imported inside each command, so ``--help`` is instant.
 """
 
 from __future__ import annotations
@@ -12,6 +12,7 @@ import typer
 from skylane.cli.agents import evaluate_command, train_command
 from skylane.cli.bench import bench_command
 from skylane.cli.config import config_show, config_validate
+from skylane.cli.diagnose import diagnose_app
 from skylane.cli.experiments import reproduce_command, study_ablations_command, sweep_command
 from skylane.cli.plot import plot_radio
 from skylane.cli.render import render_command
@@ -33,6 +34,7 @@ results_app = typer.Typer(
 )
 app.add_typer(study_app, name="study")
 app.add_typer(results_app, name="results")
+app.add_typer(diagnose_app, name="diagnose")
 
 config_app.command("show")(config_show)
 config_app.command("validate")(config_validate)
