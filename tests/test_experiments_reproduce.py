@@ -303,7 +303,11 @@ def test_one_budget_table_serves_the_reproduction_and_the_study(tmp_path):
 
     study = BUDGETS["study"]["full"]
     assert FULL is PAPER and FULL.n_bs_values == N_BS and QUICK.n_bs_values == N_BS_ENDS
-    assert (study.episodes, study.seeds, study.eval_episodes) == (PAPER.episodes, PAPER.seeds, PAPER.eval_episodes)
+    assert (study.episodes, study.seeds, study.eval_episodes) == (
+        PAPER.episodes,
+        PAPER.seeds,
+        PAPER.eval_episodes,
+    )
     assert study.n_bs_values == N_BS_ENDS
     # a study's record has no smooth_window (it draws no curves), a reproduction's has
     assert "smooth_window" not in study.record() and FULL.record()["smooth_window"] == 50
