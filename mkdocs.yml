@@ -37,11 +37,13 @@ nav:
   - API:
       - skylane: api/skylane.md
       - skylane.config: api/config.md
+      - skylane.files: api/files.md
       - skylane.env: api/env.md
       - skylane.agents: api/agents.md
       - skylane.baselines: api/baselines.md
       - skylane.oracle: api/oracle.md
       - skylane.experiments: api/experiments.md
+      - skylane.paper: api/paper.md
 
 markdown_extensions:
   - toc:

@@ -19,11 +19,12 @@ from experiments_fakes import fake_run
 from skylane.agents import train
 from skylane.agents.checkpoint import CheckpointError
 from skylane.cli.agents import train_command
-from skylane.config import ConfigError, SkylaneConfig, atomic_write_text, load_config, with_overrides
+from skylane.config import ConfigError, SkylaneConfig, load_config, with_overrides
 from skylane.experiments.executors import InlineExecutor, make_executor
 from skylane.experiments.grid import GridSpec, load_grid
 from skylane.experiments.store import FolderLocked, ResultStore
 from skylane.experiments.sweep import run_sweep
+from skylane.files import atomic_write_text
 
 TINY = {"episode.duration": 4, "bs.n_bs": 6, "agent.dqn.learning_starts": 8, "agent.dqn.buffer_size": 100}
 TINY |= {"agent.dqn.hidden": [8, 8], "agent.dqn.value_hidden": 4, "agent.dqn.advantage_hidden": 4}
@@ -499,11 +500,12 @@ def test_folders_of_earlier_skylane_versions_are_adopted(tmp_path):
 def test_report_only_takes_no_write_lock_and_writes_no_marker(tmp_path):
     import fcntl
 
-    from skylane.experiments.study import StudyBudget, load_variants, run_study, study_cells
     from skylane.folders import MARKER
+    from skylane.paper.budget import Budget
+    from skylane.paper.study import load_variants, run_study, study_cells
 
     variants = [load_variants()["paper"]]
-    budget = StudyBudget("t", episodes=2, seeds=1, eval_episodes=1, n_bs_values=(5,))
+    budget = Budget("t", episodes=2, seeds=1, eval_episodes=1, n_bs_values=(5,))
     run_sweep(
         study_cells(variants, budget), tmp_path, run_cell=fake_run, executor=InlineExecutor(), progress=False
     )
@@ -588,10 +590,11 @@ def test_a_cell_folder_linked_out_of_the_results_is_refused_in_one_line(tmp_path
 
 def test_damaged_json_is_a_damaged_cell_or_a_one_line_error(tmp_path):
     from skylane.cli import app
-    from skylane.experiments.study import StudyBudget, load_variants, run_study, study_cells
+    from skylane.paper.budget import Budget
+    from skylane.paper.study import load_variants, run_study, study_cells
 
     variants = [load_variants()["paper"]]
-    budget = StudyBudget("t", episodes=2, seeds=1, eval_episodes=1, n_bs_values=(5,))
+    budget = Budget("t", episodes=2, seeds=1, eval_episodes=1, n_bs_values=(5,))
     cells = study_cells(variants, budget)
     run_sweep(cells, tmp_path, run_cell=fake_run, executor=InlineExecutor(), progress=False)
     store = ResultStore(tmp_path)
