@@ -241,6 +241,102 @@ def test_parallel_action_for_a_dead_agent_is_rejected():
     pytest.fail("no collision with survivors in 10 packed episodes")
 
 
+def _collided(env: AerialHighwayParallelEnv, rng: np.random.Generator) -> list[str]:
+    """Step random transport actions until a UAV collides with others still flying: the collided agents."""
+    for seed in range(10):
+        env.reset(seed=seed)
+        while env.agents:
+            before = list(env.agents)
+            pairs = {a: np.array([rng.integers(5), 0]) for a in before}
+            actions = {a: int(p[0]) * env.core.n_rf for a, p in pairs.items()} if env.flat_actions else pairs
+            _, _, terms, _, _ = env.step(actions)
+            dead = [a for a in before if terms[a]]
+            if dead and env.agents:
+                return dead
+    pytest.fail("no collision with survivors in 10 packed episodes")
+
+
+@pytest.mark.parametrize("flat", [False, True])
+def test_parallel_ignore_done_actions_drops_them_only_when_asked(flat):
+    env = AerialHighwayParallelEnv(_collision_config(), ignore_done_actions=True, flat_actions=flat)
+    rng = np.random.default_rng(1)
+    dead = _collided(env, rng)
+    idle = 1 * env.core.n_rf if flat else np.array([1, 0])
+    slot = int(env.core.slot[0])
+    obs, _, _, _, infos = env.step({a: idle for a in env.possible_agents})  # TorchRL's way: every agent
+    assert int(env.core.slot[0]) == slot + 1 and not set(dead) & set(obs) and not set(dead) & set(infos)
+    if env.agents:  # still a flying agent missing is an error, with the option too
+        with pytest.raises(ValueError, match="no action for the flying agents"):
+            env.step({a: idle for a in dead})
+        with pytest.raises(ValueError, match="unknown"):
+            env.step({**{a: idle for a in env.possible_agents}, "uav_9": idle})
+
+
+def test_parallel_reset_infos_carry_the_step_infos_scalar_keys():
+    """TorchRL builds its info spec from the reset infos: they hold every scalar key of the step infos."""
+    for flat in (False, True):
+        env = AerialHighwayParallelEnv(SHORT, flat_actions=flat, radio_info=True)
+        _, reset_infos = env.reset(seed=2)
+        idle = 1 * env.core.n_rf if flat else np.array([1, 0])
+        _, _, _, _, infos = env.step({a: idle for a in env.agents})
+        for agent in env.possible_agents:
+            assert set(reset_infos[agent]) == set(infos[agent])
+            assert (reset_infos[agent]["r_tran"], reset_infos[agent]["r_comm"]) == (0.0, 0.0)
+            assert reset_infos[agent]["handover"] is False
+        while env.agents:
+            _, _, _, _, infos = env.step({a: idle for a in env.agents})
+        # the nested metrics: the last step's only key beyond them
+        assert all(set(info) - set(reset_infos[a]) == {"metrics"} for a, info in infos.items())
+
+
+def test_parallel_flat_actions_are_the_pairs_with_the_joint_mask():
+    pairs_env = AerialHighwayParallelEnv(SHORT)
+    flat_env = AerialHighwayParallelEnv(SHORT, flat_actions=True, dict_obs=True)
+    n_rf = flat_env.core.n_rf
+    assert flat_env.action_space("uav_0") == gymnasium.spaces.Discrete(5 * n_rf)
+    obs_p, info_p = pairs_env.reset(seed=5)
+    obs_f, info_f = flat_env.reset(seed=5)
+    while pairs_env.agents:
+        for a in pairs_env.agents:
+            meta, cand = info_p[a]["action_mask"]
+            joint = info_f[a]["action_mask"]
+            assert joint.dtype == np.int8 and joint.shape == (5 * n_rf,)
+            np.testing.assert_array_equal(joint, np.outer(meta, cand).ravel())  # both parts allowed
+            np.testing.assert_array_equal(obs_f[a]["action_mask"], joint)
+            assert flat_env.observation_space(a).contains(obs_f[a])
+        flat = {
+            a: int(flat_env.action_space(a).sample(mask=info_f[a]["action_mask"])) for a in flat_env.agents
+        }
+        assert all(info_f[a]["action_mask"][v] == 1 for a, v in flat.items())  # the sample respects the mask
+        pairs = {a: np.array(divmod(v, n_rf)) for a, v in flat.items()}
+        obs_p, r_p, t_p, tr_p, info_p = pairs_env.step(pairs)
+        obs_f, r_f, t_f, tr_f, info_f = flat_env.step({a: np.int64(v) for a, v in flat.items()})
+        assert (r_p, t_p, tr_p) == (r_f, t_f, tr_f)
+        for a in obs_p:
+            np.testing.assert_array_equal(obs_p[a], obs_f[a]["observation"])
+
+
+def test_parallel_flat_actions_bad_input_and_flags():
+    env = AerialHighwayParallelEnv(SHORT, flat_actions=True)
+    env.reset(seed=0)
+    good = {a: 5 for a in env.agents}
+    with pytest.raises(ValueError, match=r"action of uav_1 = 25 is invalid: allowed 0..24"):
+        env.step({**good, "uav_1": 25})
+    with pytest.raises(ValueError, match=r"uav_0 = -1 is invalid"):
+        env.step({**good, "uav_0": -1})
+    with pytest.raises(ValueError, match=r"shape \(2,\): expected one integer"):
+        env.step({**good, "uav_2": np.array([1, 0])})
+    with pytest.raises(ValueError, match="dtype float"):
+        env.step({**good, "uav_0": 1.0})
+    assert env.core.slot[0] == 0
+    for flag in ("flat_actions", "ignore_done_actions", "dict_obs", "radio_info"):
+        with pytest.raises(ValueError, match=f"{flag} = 'yes' is invalid: allowed True or False"):
+            AerialHighwayParallelEnv(SHORT, **{flag: "yes"})
+    env.configure({"association.n_rf": 3})  # configure keeps the view's options
+    assert env.action_space("uav_0") == gymnasium.spaces.Discrete(15)
+    assert env.flat_actions and not env.ignore_done_actions
+
+
 def test_parallel_step_after_the_end_needs_reset():
     env = AerialHighwayParallelEnv(with_overrides(SHORT, {"episode.duration": 1}))
     env.reset(seed=0)

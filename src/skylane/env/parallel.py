@@ -115,17 +115,24 @@ class RenderedView:
 
 
 def _with_mask_space(
-    box: gymnasium.spaces.Box, core: AerialHighwayCore, dict_obs: bool, split: bool = False
+    box: gymnasium.spaces.Box,
+    core: AerialHighwayCore,
+    dict_obs: bool,
+    split: bool = False,
+    joint: bool = False,
 ) -> gymnasium.Space:
     """``box``, or with ``dict_obs`` the dict {"observation": box, "action_mask": int8 0/1}: the mask in the canonical
     layout (the meta-actions, then the candidate indices; repeated per UAV in the single-agent view), or with
     ``split`` (the PettingZoo view) as the tuple ([5] meta-action mask, [n_rf] candidate mask) that
-    ``MultiDiscrete([5, n_rf]).sample(mask=...)`` takes."""
+    ``MultiDiscrete([5, n_rf]).sample(mask=...)`` takes, or with ``joint`` (the PettingZoo view's flat actions) as
+    the [5 * n_rf] mask of the pairs that ``Discrete(5 * n_rf).sample(mask=...)`` takes."""
     if not dict_obs:
         return box
     n_meta, n_rf = core.action_dims
-    if split:
-        mask: gymnasium.Space = gymnasium.spaces.Tuple(
+    if joint:
+        mask: gymnasium.Space = gymnasium.spaces.Box(0, 1, (n_meta * n_rf,), dtype=np.int8)
+    elif split:
+        mask = gymnasium.spaces.Tuple(
             (
                 gymnasium.spaces.Box(0, 1, (n_meta,), dtype=np.int8),
                 gymnasium.spaces.Box(0, 1, (n_rf,), dtype=np.int8),
@@ -141,6 +148,20 @@ def _branch_masks(masks: np.ndarray) -> list[tuple[np.ndarray, np.ndarray]]:
     what ``MultiDiscrete([5, n_rf]).sample(mask=...)`` (and PettingZoo's API test, which samples with it) expects."""
     meta, cand = masks[:, :N_TRANSPORT_ACTIONS], masks[:, N_TRANSPORT_ACTIONS:]
     return [(meta[k], cand[k]) for k in range(len(masks))]  # indexing makes views faster than iterating does
+
+
+def _joint_masks(masks: np.ndarray) -> np.ndarray:
+    """Each UAV's mask of the flat action a = meta * n_rf + candidate (``masks`` [U, 5 + n_rf] int8 -> [U, 5 * n_rf]
+    int8): a pair is allowed when its meta-action and its candidate index both are."""
+    meta, cand = masks[:, :N_TRANSPORT_ACTIONS], masks[:, N_TRANSPORT_ACTIONS:]
+    return (meta[:, :, None] & cand[:, None, :]).reshape(len(masks), -1)
+
+
+def _check_flag(name: str, value: Any) -> bool:
+    """A view's on / off keyword, refused unless it is a bool (a string "False" would read as on)."""
+    if not isinstance(value, (bool, np.bool_)):
+        raise ValueError(f"{name} = {value!r} is invalid: allowed True or False")
+    return bool(value)
 
 
 def radio_infos(core: AerialHighwayCore) -> dict[str, np.ndarray]:
@@ -159,14 +180,23 @@ class AerialHighwayParallelEnv(RenderedView, ParallelEnv):
       masks, [5] for the meta-action and [n_rf] for the candidate index, the form Gymnasium's
       ``MultiDiscrete.sample(mask=...)`` takes; comm indices past the candidate list are 0) and, on the episode's last step,
       ``metrics`` (docs/MODEL.md section 8 metrics; not ``episode``, which Gymnasium's RecordEpisodeStatistics and SB3's
-      Monitor write).
+      Monitor write). ``reset()`` infos carry the same scalar keys (``r_tran`` and ``r_comm`` 0.0, ``handover``
+      False: no slot has run), so a wrapper that builds its info spec from the reset infos (TorchRL's) takes the
+      step infos; the nested ``metrics`` is the one key such a wrapper drops (skylane.integrations.torchrl does).
     - ``state()`` / ``state_space``: every UAV's observation stacked (for a centralised critic);
     - ``dict_obs=True``: observations are ``{"observation", "action_mask"}`` dicts, the mask the info's tuple
       (int8 [5] and [n_rf]: ``action_space(agent).sample(mask=obs[agent]["action_mask"])`` works, and PettingZoo's
-      API test samples with it; ``np.concatenate`` gives the canonical [5 + n_rf] layout); ``max_cycles``: the episode length (PettingZoo's name). ``reset()`` infos carry ``serving_bs`` and ``action_mask``
-      only.
+      API test samples with it; ``np.concatenate`` gives the canonical [5 + n_rf] layout); ``max_cycles``: the episode
+      length (PettingZoo's name).
     - ``radio_info=True``: reset and step infos also carry the agent's links' large-scale state at the returned
       observation's geometry, ``shadow_db`` (dB) and ``los`` (P_LoS, or the state 0 / 1), float [n_bs].
+    - ``flat_actions=True``: ``action_space(agent)`` is Discrete(5 * n_rf), action a the pair (a // n_rf, a % n_rf),
+      and ``action_mask`` (info and ``dict_obs``) the joint int8 [5 * n_rf] mask of the pairs (a pair is allowed
+      when both its parts are): the form of one Categorical per agent, which BenchMARL's discrete models and
+      TorchRL's masked categorical specs take.
+    - ``ignore_done_actions=True``: actions for agents that are done are dropped (TorchRL sends one for every
+      agent of a group). Off by default: PettingZoo's contract (an action for each agent in ``env.agents``, no
+      other) stands, and an action for a done agent is a ValueError.
     """
 
     metadata: ClassVar[dict[str, Any]] = {
@@ -183,12 +213,19 @@ class AerialHighwayParallelEnv(RenderedView, ParallelEnv):
         dict_obs: bool = False,
         max_cycles: int | None = None,
         radio_info: bool = False,
+        flat_actions: bool = False,
+        ignore_done_actions: bool = False,
         **overrides: Any,
     ):
+        self.dict_obs, self.radio_info = (
+            _check_flag("dict_obs", dict_obs),
+            _check_flag("radio_info", radio_info),
+        )
+        self.flat_actions = _check_flag("flat_actions", flat_actions)
+        self.ignore_done_actions = _check_flag("ignore_done_actions", ignore_done_actions)
         if max_cycles is not None:  # PettingZoo's name for the episode length
             overrides = {**overrides, "episode__duration": max_cycles}
         self._open(config, render_mode, overrides)
-        self.dict_obs, self.radio_info = dict_obs, radio_info
         self.possible_agents = [f"uav_{k}" for k in range(self.core.n_uavs)]
         self.agents: list[str] = []
         self._flying_set: set[str] = set()
@@ -196,7 +233,8 @@ class AerialHighwayParallelEnv(RenderedView, ParallelEnv):
         # the same space object on every call (the API test requires it; action-space seeding relies on it)
         box = gymnasium.spaces.Box(self.core.obs_low, self.core.obs_high, dtype=np.float32)
         self._obs_spaces = {
-            a: _with_mask_space(box, self.core, dict_obs, split=True) for a in self.possible_agents
+            a: _with_mask_space(box, self.core, dict_obs, split=True, joint=self.flat_actions)
+            for a in self.possible_agents
         }
         # the centralised state (a centralised critic's input): every UAV's observation, stacked
         self.state_space = gymnasium.spaces.Box(
@@ -204,18 +242,38 @@ class AerialHighwayParallelEnv(RenderedView, ParallelEnv):
             np.tile(self.core.obs_high, self.core.n_uavs),
             dtype=np.float32,
         )
+        n_meta, n_rf = self.core.action_dims
         self._action_spaces = {
-            a: gymnasium.spaces.MultiDiscrete(list(self.core.action_dims)) for a in self.possible_agents
+            a: gymnasium.spaces.Discrete(n_meta * n_rf)
+            if self.flat_actions
+            else gymnasium.spaces.MultiDiscrete([n_meta, n_rf])
+            for a in self.possible_agents
         }
         self._handover = np.zeros(self.core.n_uavs, dtype=bool)
+
+    def _rebuild(self, config: SkylaneConfig) -> None:
+        self.__init__(  # type: ignore[misc]
+            config,
+            render_mode=self.render_mode,
+            dict_obs=self.dict_obs,
+            radio_info=self.radio_info,
+            flat_actions=self.flat_actions,
+            ignore_done_actions=self.ignore_done_actions,
+        )
 
     def observation_space(self, agent: str) -> gymnasium.spaces.Box:
         self._check_known(agent)
         return self._obs_spaces[agent]
 
-    def action_space(self, agent: str) -> gymnasium.spaces.MultiDiscrete:
+    def action_space(self, agent: str) -> gymnasium.spaces.MultiDiscrete | gymnasium.spaces.Discrete:
         self._check_known(agent)
         return self._action_spaces[agent]
+
+    def _masks(self, mask: np.ndarray) -> Sequence[Any]:
+        """Each UAV's action mask as this view gives it, from the core's [U, 5 + n_rf] mask: the joint [5 * n_rf]
+        mask (``flat_actions``) or the (meta-action, candidate) pair."""
+        mask = mask.astype(np.int8)
+        return _joint_masks(mask) if self.flat_actions else _branch_masks(mask)
 
     def _check_known(self, agent: str) -> None:
         if agent not in self._index:
@@ -230,10 +288,17 @@ class AerialHighwayParallelEnv(RenderedView, ParallelEnv):
         obs, mask = self.core.reset(seed) if seed is not None else self.core.new_episodes()
         self._set_agents(self.possible_agents[:])
         self._handover[:] = False
-        serving, mask = self.core.serving[0], mask[0].astype(np.int8)
-        branches = _branch_masks(mask)
+        serving, branches = self.core.serving[0], self._masks(mask[0])
+        # the step infos' scalar keys, before any slot has run
         infos = {
-            a: {"serving_bs": int(serving[k]), "action_mask": branches[k]} for k, a in enumerate(self.agents)
+            a: {
+                "r_tran": 0.0,
+                "r_comm": 0.0,
+                "serving_bs": int(serving[k]),
+                "handover": False,
+                "action_mask": branches[k],
+            }
+            for k, a in enumerate(self.agents)
         }
         self._add_radio_infos(infos, range(len(self.agents)))
         return dict(
@@ -255,15 +320,18 @@ class AerialHighwayParallelEnv(RenderedView, ParallelEnv):
         flying = self.agents
         if not flying:
             raise RuntimeError("no flying agents: call reset() to start an episode")
-        if actions.keys() != self._flying_set:
+        if actions.keys() != self._flying_set and not self._only_done_extra(actions):
             self._explain_agents(actions)
         try:
             a = np.array([actions[agent] for agent in flying])
         except ValueError:  # ragged: some agent's action has another shape
             a = None
         # signed or unsigned integers (bool is kind "b"); np.issubdtype costs more than the rest of the test
-        if a is None or a.shape != (len(flying), 2) or a.dtype.kind not in "iu":
+        shape = (len(flying),) if self.flat_actions else (len(flying), 2)
+        if a is None or a.shape != shape or a.dtype.kind not in "iu":
             self._explain_action(actions)
+        if self.flat_actions:
+            a = self._pairs(a, flying)
         if (
             len(flying) == self.core.n_uavs
         ):  # everyone flies (most slots): the actions are the batch, in order
@@ -279,8 +347,7 @@ class AerialHighwayParallelEnv(RenderedView, ParallelEnv):
         r_tran, r_comm = res.r_tran[0].tolist(), res.r_comm[0].tolist()
         term, trunc = res.terminated[0].tolist(), res.truncated[0].tolist()
         serving, handover = res.serving[0].tolist(), res.handover[0].tolist()
-        masks = res.next_mask[0].astype(np.int8)
-        branches = _branch_masks(masks)
+        branches = self._masks(res.next_mask[0])
         # the true successor, never an autoreset's first
         obs = dict(zip(flying, self._obs(res.next_obs[0], branches, ks), strict=True))
         rewards, terms, truncs, infos = {}, {}, {}, {}
@@ -313,21 +380,45 @@ class AerialHighwayParallelEnv(RenderedView, ParallelEnv):
         self.agents = agents
         self._flying_set = set(agents)
 
+    def _only_done_extra(self, actions: Mapping[str, Any]) -> bool:
+        """With ``ignore_done_actions``: whether ``actions`` holds every flying agent and, beyond them, only agents
+        that are done (whose actions step() then drops)."""
+        if not self.ignore_done_actions or not self._flying_set <= actions.keys():
+            return False
+        return all(agent in self._index for agent in actions)
+
+    def _pairs(self, a: np.ndarray, flying: Sequence[str]) -> np.ndarray:
+        """Flat actions [n] -> (meta-action, candidate index) pairs [n, 2]; one outside 0..5 * n_rf - 1 is refused."""
+        n = self._action_spaces[flying[0]].n
+        bad = np.flatnonzero((a < 0) | (a >= n))
+        if len(bad):
+            k = int(bad[0])
+            raise ValueError(f"action of {flying[k]} = {int(a[k])} is invalid: allowed 0..{n - 1}")
+        return np.stack(np.divmod(a.astype(np.int64), self.core.n_rf), axis=-1)
+
     def _explain_agents(self, actions: Mapping[str, Any]) -> None:
         """Raise the error for an action dict whose keys are not exactly the flying agents."""
         for agent in actions:
             self._check_known(agent)
         dead = sorted(set(actions) - self._flying_set)
-        if dead:
-            raise ValueError(f"actions for agents that are done: {dead}; flying agents: {self.agents}")
+        if dead and not self.ignore_done_actions:
+            raise ValueError(
+                f"actions for agents that are done: {dead}; flying agents: {self.agents} "
+                "(ignore_done_actions=True drops them)"
+            )
         missing = [agent for agent in self.agents if agent not in actions]
         raise ValueError(f"no action for the flying agents {missing}: give one for every agent in env.agents")
 
     def _explain_action(self, actions: Mapping[str, Any]) -> None:
-        """Raise the error for the first flying agent whose action is not two integers."""
+        """Raise the error for the first flying agent whose action is not two integers (one, ``flat_actions``)."""
         for agent in self.agents:
             a = np.asarray(actions[agent])
-            if a.shape != (2,):
+            if self.flat_actions and a.shape != ():
+                raise ValueError(
+                    f"action of {agent} has shape {a.shape}: expected one integer (flat_actions: "
+                    "meta-action * n_rf + candidate index)"
+                )
+            if not self.flat_actions and a.shape != (2,):
                 raise ValueError(
                     f"action of {agent} has shape {a.shape}: expected (2,) = (meta-action, candidate index)"
                 )
