@@ -30,7 +30,7 @@ bench: setup
 	$(BIN)/skylane bench
 
 constraints: setup  # pin what the venv holds now (after the tests pass with it)
-	{ sed -n '1,4p' constraints.txt; $(BIN)/pip freeze --exclude-editable | grep -v -i -E '^(torch|nvidia|triton)'; } > constraints.txt.new
+	{ sed -n '1,4p' constraints.txt; $(BIN)/pip freeze --exclude-editable | grep -v -i -E '^(torch==|torchvision==|nvidia|triton)'; } > constraints.txt.new
 	mv constraints.txt.new constraints.txt
 
 clean:

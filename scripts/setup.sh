@@ -5,7 +5,7 @@
 set -euo pipefail
 cd "$(dirname "$0")/.."
 PYTHON=${PYTHON:-python3}
-EXTRAS=${SKYLANE_EXTRAS:-dev,docs,reference,ray,sb3}
+EXTRAS=${SKYLANE_EXTRAS:-dev,docs,reference,ray,sb3,marl}
 TORCH=${SKYLANE_TORCH:-torch==2.13.0}
 if [ ! -x .venv/bin/python ]; then
   "$PYTHON" -m venv .venv

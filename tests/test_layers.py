@@ -31,7 +31,7 @@ MODEL = (
     "validation",
     "folders",
 )
-ABOVE_MODELS = ("skylane.cli", "skylane.bench", "skylane.experiments")
+ABOVE_MODELS = ("skylane.cli", "skylane.bench", "skylane.experiments", "skylane.integrations")
 SIMULATOR = ("skylane.env", "skylane.agents", "skylane.baselines")
 
 

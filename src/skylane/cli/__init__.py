@@ -1,7 +1,7 @@
 """The ``skylane`` command line (typer): every command of skylane, above the packages it drives.
 
 Each command lives in the module of its subject (``config``, ``plot``, ``bench``, ``agents``: train and evaluate,
-``render``, ``experiments``: sweep, reproduce and study ablations, ``results``: list, restore, prune); they share :mod:`.common` (one way to fail, one
+``render``, ``experiments``: sweep, reproduce and study ablations, ``marl``: study marl, ``results``: list, restore, prune); they share :mod:`.common` (one way to fail, one
 way to load a scenario). Heavy modules are imported inside each command, so ``--help`` is instant.
 """
 
@@ -13,6 +13,7 @@ from skylane.cli.agents import evaluate_command, train_command
 from skylane.cli.bench import bench_command
 from skylane.cli.config import config_show, config_validate
 from skylane.cli.experiments import reproduce_command, study_ablations_command, sweep_command
+from skylane.cli.marl import study_marl_command
 from skylane.cli.plot import plot_radio
 from skylane.cli.render import render_command
 from skylane.cli.results import results_list_command, results_prune_command, results_restore_command
@@ -44,6 +45,7 @@ app.command("render")(render_command)
 app.command("sweep")(sweep_command)
 app.command("reproduce")(reproduce_command)
 study_app.command("ablations")(study_ablations_command)
+study_app.command("marl")(study_marl_command)
 results_app.command("list")(results_list_command)
 results_app.command("restore")(results_restore_command)
 results_app.command("prune")(results_prune_command)
