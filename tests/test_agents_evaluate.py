@@ -76,6 +76,24 @@ def test_summary_is_the_mean_of_the_rows():
     assert row["total_return"] == pytest.approx(row["transport_return"] + row["comm_return"])
 
 
+def test_to_frame_and_csv_hold_one_row_per_episode(tmp_path):
+    pd = pytest.importorskip("pandas")
+    config = scenario()
+    result = evaluate(config, make_policy("sdb", config), 3, seed=2)
+    frame = result.to_frame()
+    assert isinstance(frame, pd.DataFrame) and frame.index.name == "episode"
+    assert frame.index.tolist() == [0, 1, 2] and set(SUMMARY) <= set(frame.columns)
+    for key in SUMMARY:  # the frame's means are the summary's
+        assert frame[key].mean() == pytest.approx(result.summary[key])
+    config_file = save_config(config, tmp_path / "small.toml")
+    path = tmp_path / "out" / "episodes.csv"
+    args = ["evaluate", "--policy", "sdb", "--episodes", "3", "--seed", "2", "--config", str(config_file)]
+    run = CliRunner().invoke(cli(), [*args, "--csv", str(path), "--json"])
+    assert run.exit_code == 0, run.output
+    table = pd.read_csv(path, index_col="episode")
+    pd.testing.assert_frame_equal(table[list(SUMMARY)], frame[list(SUMMARY)], check_dtype=False)
+
+
 def test_greedy_policy_acts_within_the_mask_and_is_deterministic(checkpoint):
     from skylane.env.core import AerialHighwayCore
 

@@ -167,6 +167,16 @@ class EvalResult:
     rows: list[dict[str, Any]]
     summary: dict[str, Any] = field(default_factory=dict)
 
+    def to_frame(self) -> Any:
+        """The episodes as a pandas DataFrame, one row per evaluation episode (index ``episode``, a column per
+        metric of ``rows``): ``result.to_frame().describe()``, ``.to_markdown()``, ``.to_csv()``. Needs pandas
+        (an optional dependency: ``pip install pandas``)."""
+        try:
+            import pandas as pd
+        except ImportError as err:
+            raise ImportError("EvalResult.to_frame needs pandas: pip install pandas") from err
+        return pd.DataFrame.from_records(self.rows, index="episode")
+
 
 class _Trajectories:
     """What each UAV observed slot by slot during one evaluation chunk: the input of skylane.oracle.

@@ -119,6 +119,10 @@ def evaluate_command(
     target_speed: Annotated[float | None, typer.Option(help="override the target speed v, m/s")] = None,
     n_bs: Annotated[int | None, typer.Option(help="override the number of base stations")] = None,
     override_observation: OverrideObservation = False,
+    csv: Annotated[
+        Path | None,
+        typer.Option(help="also write one row per evaluation episode (its metrics) to this CSV file"),
+    ] = None,
 ) -> None:
     """Evaluate a checkpoint's greedy policy or a baseline and print docs/MODEL.md section 8's metrics, with the bounds of
     skylane.oracle on the same trajectories (comm_oracle, comm_optimality, min_ho_rate)."""
@@ -151,6 +155,14 @@ def evaluate_command(
         result = evaluate(cfg, agent, episodes, seed)
     except ValueError as err:
         _fail(str(err))
+    if csv is not None:
+        from skylane.config import atomic_write_text
+        from skylane.experiments.store import rows_to_csv
+
+        try:
+            atomic_write_text(csv, rows_to_csv(result.rows))
+        except OSError as err:
+            _fail(f"--csv {csv}: {err}", code=1)
     if as_json:
         typer.echo(json.dumps(result.summary))
         return
