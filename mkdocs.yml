@@ -42,6 +42,7 @@ nav:
       - skylane.baselines: api/baselines.md
       - skylane.oracle: api/oracle.md
       - skylane.experiments: api/experiments.md
+      - skylane.integrations: api/integrations.md
 
 markdown_extensions:
   - toc:
