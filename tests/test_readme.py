@@ -60,6 +60,8 @@ def test_the_anchors_are_mkdocs_own():
 def test_python_block_runs(block, monkeypatch, tmp_path):
     if "ray.rllib" in block:
         pytest.importorskip("ray.rllib")
+    if "skylane.integrations" in block:  # the [marl] extra
+        pytest.importorskip("benchmarl")
     monkeypatch.chdir(tmp_path)  # whatever a block writes stays out of the repository
     exec(compile(block, "<guide>", "exec"), {"__name__": "__guide__"})
 
