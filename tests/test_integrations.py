@@ -31,6 +31,7 @@ TINY = {
     "on_policy_minibatch_size": 50,
     "off_policy_n_optimizer_steps": 2,
     "off_policy_train_batch_size": 16,
+    "off_policy_memory_size": 1000,
 }
 
 
