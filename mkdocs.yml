@@ -44,6 +44,7 @@ nav:
       - skylane.oracle: api/oracle.md
       - skylane.experiments: api/experiments.md
       - skylane.paper: api/paper.md
+      - skylane.integrations: api/integrations.md
 
 markdown_extensions:
   - toc:

@@ -33,7 +33,13 @@ MODEL = (
     "files",
     "folders",
 )
-ABOVE_MODELS = ("skylane.cli", "skylane.bench", "skylane.experiments", "skylane.paper")
+ABOVE_MODELS = (
+    "skylane.cli",
+    "skylane.bench",
+    "skylane.experiments",
+    "skylane.paper",
+    "skylane.integrations",
+)
 SIMULATOR = ("skylane.env", "skylane.agents", "skylane.baselines")
 
 
