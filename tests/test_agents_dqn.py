@@ -355,27 +355,23 @@ def test_ddqn_refuses_split_rewards_at_load_time():
     ],
 )
 def test_numpy_greedy_is_the_torch_greedy_bit_for_bit(algo, options):
-    """DQN.act's greedy path (Learner.greedy_numpy) against Learner.greedy, on the paper's network: the Q-values of
-    Eq. 15 bit for bit and the same sub-actions, on random observations and masks (UAVs without a candidate BS
-    among them) and on exact ties (all advantages equal: the lowest valid index wins in both)."""
-    from skylane.agents.dqn import _numpy_q_values
-
+    """DQN.act's greedy path (Learner.greedy_numpy, the compiled greedy_rows after torch's matrix products) against
+    Learner.greedy, on the paper's network: the same sub-actions on random observations and masks (UAVs without a
+    candidate BS among them), on near ties (the observations rounded, so that Q-values coincide) and on exact ties
+    (all advantages equal: the lowest valid index wins in both)."""
     config = AgentConfig(algo=algo, dqn=dataclasses.replace(DQNConfig(), **options))
     learner = Learner(config, 53, (5, 5), seed=3)
     layout, net = learner.layout, learner.online
     rng = np.random.default_rng(0)
-    for rows in (1, 5, 64):
+    for rows in (1, 5, 64, 512):
         obs = rng.normal(0, 2, (rows, 53)).astype(np.float32)
+        if rows == 512:
+            obs = np.round(obs, 1) * (rng.random((rows, 1)) < 0.5)
         env_mask = rng.random((rows, 10)) < 0.6
         masks = layout.branch_masks(env_mask)
         assert np.array_equal(masks, layout.branch_masks(torch.from_numpy(env_mask)).numpy())
         torch_actions = learner.greedy(torch.from_numpy(obs), torch.from_numpy(masks)).numpy()
         assert np.array_equal(learner.greedy_numpy(obs, masks), torch_actions)
-        if config.dqn.dueling == "max":
-            out = net.output(net.hidden(torch.from_numpy(obs))).detach()
-            q_torch = learner.q_values(net, torch.from_numpy(obs), torch.from_numpy(masks)).detach().numpy()
-            q_numpy = _numpy_q_values(net, out.numpy(), masks)
-            assert np.array_equal(np.where(masks, q_numpy, 0), np.where(masks, q_torch, 0))
     set_constant(net, [0.5] * net.n_values, [1.0] * (net.streams_out.bias.shape[0] - net.n_values))
     masks = layout.branch_masks(np.ones((3, 10), bool) & (np.arange(10) % 3 != 0))
     tied = learner.greedy_numpy(np.zeros((3, 53), np.float32), masks)

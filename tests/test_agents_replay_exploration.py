@@ -103,3 +103,19 @@ def test_exploration_draws_do_not_depend_on_epsilon():
     epsilon_greedy(np.zeros((6, 2), np.int64), masks, 0.0, a)
     epsilon_greedy(np.zeros((6, 2), np.int64), masks, 1.0, b)
     assert a.random() == b.random()
+
+
+@pytest.mark.parametrize("epsilon", [0.0, 0.3, 1.0])
+def test_compiled_exploration_is_the_numpy_formula(epsilon):
+    """epsilon_greedy's compiled pass against its NumPy statement (coins, then each branch's uniforms, the k-th valid
+    sub-action by _kth_valid), on random masks with rows that have no valid sub-action."""
+    from skylane.agents.exploration import _kth_valid
+
+    masks = np.random.default_rng(1).random((300, 2, 7)) < 0.4
+    greedy = np.random.default_rng(2).integers(0, 7, (300, 2))
+    a, b = np.random.default_rng(9), np.random.default_rng(9)
+    draws = a.random(2 * 300 * 2)
+    explore = draws[:600].reshape(300, 2) < epsilon
+    expected = np.where(explore, _kth_valid(masks, draws[600:].reshape(2, 300).T), greedy)
+    assert np.array_equal(epsilon_greedy(greedy, masks, epsilon, b), expected)
+    assert a.random() == b.random()

@@ -39,7 +39,7 @@ from skylane.agents.branching import (
     gather_branches,
     masked_argmax,
 )
-from skylane.agents.dqn_gradient import td_loss_and_gradient
+from skylane.agents.dqn_gradient import branch_mask_rows, greedy_rows, td_loss_and_gradient
 from skylane.agents.exploration import epsilon_greedy, linear_epsilon
 from skylane.agents.networks import BranchingDuelingNet
 from skylane.agents.replay import Batch, ReplayBuffer
@@ -99,19 +99,16 @@ class ActionLayout:
         its argmax and dueling baseline stay defined; whatever it picks, the core disconnects that UAV anyway.
         """
         n_tran, n_comm = self.action_dims
+        if not isinstance(mask, torch.Tensor):  # acting: one compiled call instead of about ten NumPy ones
+            out = np.empty((mask.shape[0], len(self.branch_sizes), self.width), dtype=bool)
+            branch_mask_rows(np.asarray(mask, dtype=bool), n_tran, n_comm, self.joint, out)
+            return out
         tran, comm = mask[:, :n_tran], mask[:, n_tran : n_tran + n_comm]
-        if isinstance(mask, torch.Tensor):
-            tran = tran | ~tran.any(dim=1, keepdim=True)
-            comm = comm | ~comm.any(dim=1, keepdim=True)
-        else:
-            tran = tran | ~tran.any(axis=1, keepdims=True)
-            comm = comm | ~comm.any(axis=1, keepdims=True)
+        tran = tran | ~tran.any(dim=1, keepdim=True)
+        comm = comm | ~comm.any(dim=1, keepdim=True)
         if self.joint:
             return (tran[:, :, None] & comm[:, None, :]).reshape(-1, 1, n_tran * n_comm)
-        if isinstance(mask, torch.Tensor):
-            out = torch.zeros(mask.shape[0], 2, self.width, dtype=torch.bool, device=mask.device)
-        else:
-            out = np.zeros((mask.shape[0], 2, self.width), dtype=bool)
+        out = torch.zeros(mask.shape[0], 2, self.width, dtype=torch.bool, device=mask.device)
         out[:, 0, :n_tran] = tran
         out[:, 1, :n_comm] = comm
         return out
@@ -238,6 +235,10 @@ class Learner:
         # the trunk is registered first, so its parameters open the flat buffer and its gradient is one slice
         self.trunk_size = sum(p.numel() for p in self.online.trunk.parameters())
         self.optimizer = _adam([self.flat], agent.dqn.lr)
+        # the online net's dense layers (weight, bias) in order, the output layer's last, and the advantages' output
+        # columns, for acting: Parameters are updated in place (views of self.flat), so these stay the net's own
+        self._act_layers = tuple((layer.weight, layer.bias) for layer in [*net.dense_layers, net.streams_out])
+        self._block_mask, self._advantage_index = net.block_mask, net.advantage_index.cpu().numpy()
         self.updates = 0
         # the reference path (autograd through :meth:`loss`, torch.optim's step) instead of the hand-written gradient
         # (skylane.agents.dqn_gradient) and the direct Adam kernel: the same numbers, slower; for tests and benchmarks
@@ -261,21 +262,29 @@ class Learner:
         per-call overhead than in arithmetic at a handful of UAVs).
 
         The network's matrix products are torch's, the same calls as :meth:`greedy`'s; the dueling aggregation
-        (Eq. 15) and the masked argmax after them are elementwise float32 additions, a maximum and an argmax
-        (ties: lowest index, as torch), which IEEE 754 rounds the same in NumPy, so the Q-values and the actions
-        are the same bit for bit (tests/test_agents_dqn.py compares them). The "mean" baseline, a sum whose order
-        NumPy and torch may take differently, stays in torch.
+        (Eq. 15) and the masked argmax after them are float32 additions, a maximum and an argmax (ties: lowest
+        index, as torch) in one compiled call (skylane.agents.dqn_gradient.greedy_rows, the kernel that computes the
+        update's targets), which IEEE 754 rounds as torch does, so the actions are the same bit for bit
+        (tests/test_agents_dqn.py compares them). The "mean" baseline, a sum whose order may differ, stays in torch.
         """
         net = self.online
         with torch.no_grad():
-            out = net.output(net.hidden(torch.from_numpy(obs).to(self.device)))
-            if self.agent.dqn.dueling != "max":
-                masks_t = torch.from_numpy(masks).to(self.device)
-                value, advantages = net.heads(out)
-                q = dueling_aggregate(value, advantages, masks_t, self.agent.dqn.dueling)
-                return masked_argmax(q, masks_t).cpu().numpy()
-        q = _numpy_q_values(net, out.cpu().numpy(), masks)
-        return np.where(masks, q, -np.inf).argmax(axis=-1)
+            if self.agent.dqn.dueling != "max" or self.device.type != "cpu":
+                obs_t, masks_t = (
+                    torch.from_numpy(obs).to(self.device),
+                    torch.from_numpy(masks).to(self.device),
+                )
+                return masked_argmax(self.q_values(net, obs_t, masks_t), masks_t).cpu().numpy()
+            # the layers' own addmm and ReLU calls (networks.BranchingDuelingNet.hidden / output), on the parameters
+            # held in _act_layers: nn.Module's attribute look-ups cost more than a 5-row ReLU
+            x = torch.from_numpy(obs)
+            for weight, bias in self._act_layers[:-1]:
+                x = torch.addmm(bias, x, weight).relu_()
+            weight, bias = self._act_layers[-1]
+            out = torch.addmm(bias, x, weight * self._block_mask).numpy()  # net.output_weight()
+        actions = np.empty(masks.shape[:2], dtype=np.int64)
+        greedy_rows(out, masks, net.n_values, self._advantage_index, actions)
+        return actions
 
     def td_target(self, batch: Batch, next_masks: torch.Tensor | None = None) -> torch.Tensor:
         """Eq. 16 for a batch: a* by the online net, Q^-(s', a*) by the target net (BDQN: the online net)."""
@@ -356,16 +365,6 @@ class Learner:
         # a copy: torch may keep the given moment tensors, which must not be shared with another learner
         self.optimizer.load_state_dict(copy.deepcopy(state["optimizer"]))
         self.updates = int(state["updates"])
-
-
-def _numpy_q_values(net: BranchingDuelingNet, out: np.ndarray, masks: np.ndarray) -> np.ndarray:
-    """Eq. 15 with the max baseline on the output layer's columns ``out`` [N, n_out] (float32) -> Q [N, D, width]:
-    :meth:`BranchingDuelingNet.heads` and :func:`dueling_aggregate` in NumPy, operation for operation (V + A first,
-    then the baseline subtracted), so the same float32 roundings as torch's."""
-    value = out[:, : net.n_values, None]
-    advantages = out[:, net.advantage_index.cpu().numpy()]
-    baseline = np.where(masks, advantages, np.float32(-np.inf)).max(axis=-1, keepdims=True)
-    return value + advantages - baseline
 
 
 def architecture(agent: AgentConfig, obs_dim: int, action_dims: tuple[int, int]) -> dict[str, Any]:

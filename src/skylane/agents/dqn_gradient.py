@@ -37,7 +37,7 @@ if TYPE_CHECKING:
     from skylane.agents.dqn import Learner
     from skylane.agents.replay import Batch
 
-__all__ = ["td_loss_and_gradient"]
+__all__ = ["branch_mask_rows", "greedy_rows", "td_loss_and_gradient"]
 
 
 def _dense_backward(
@@ -151,6 +151,26 @@ def _greedy(out: np.ndarray, b: int, d: int, n_values: int, index: np.ndarray, v
             if best < 0 or q > best_q:
                 best, best_q = w, q
     return best
+
+
+@nb.njit(cache=True)
+def branch_mask_rows(mask: np.ndarray, n_tran: int, n_comm: int, joint: bool, out: np.ndarray) -> None:
+    """``ActionLayout.branch_masks`` of every row of the env ``mask`` [N, n_tran + n_comm] into ``out`` [N, D, width]
+    (:func:`_branch_mask` row by row), in one compiled call (acting)."""
+    for b in range(mask.shape[0]):
+        _branch_mask(mask, b, n_tran, n_comm, joint, out[b])
+
+
+@nb.njit(cache=True)
+def greedy_rows(
+    out: np.ndarray, masks: np.ndarray, n_values: int, index: np.ndarray, actions: np.ndarray
+) -> None:
+    """The greedy sub-actions [N, D] of the output columns ``out`` [N, n_out] under branch ``masks`` [N, D, width]
+    (max baseline) into ``actions``: :func:`_greedy` of every row and branch, the Q-values of Eq. 15 in torch's
+    order, ties to the lowest index (acting, skylane.agents.dqn.Learner.greedy_numpy)."""
+    for b in range(out.shape[0]):
+        for d in range(index.shape[0]):
+            actions[b, d] = _greedy(out, b, d, n_values, index, masks[b])
 
 
 @nb.njit(cache=True)

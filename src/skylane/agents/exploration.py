@@ -7,6 +7,7 @@ branch has a single coin, and a random valid joint action is a random valid (tra
 
 from __future__ import annotations
 
+import numba as nb
 import numpy as np
 
 __all__ = ["epsilon_greedy", "linear_epsilon", "random_valid"]
@@ -52,6 +53,33 @@ def epsilon_greedy(
     """
     n, d = greedy.shape
     draws = rng.random(2 * n * d)
-    explore = draws[: n * d].reshape(n, d) < epsilon
-    randoms = _kth_valid(masks, draws[n * d :].reshape(d, n).T)
-    return np.where(explore, randoms, greedy).astype(np.int64)
+    out = np.empty((n, d), dtype=np.int64)
+    _explore(greedy, masks, draws, epsilon, out)
+    return out
+
+
+@nb.njit(cache=True)
+def _explore(
+    greedy: np.ndarray, masks: np.ndarray, draws: np.ndarray, epsilon: float, out: np.ndarray
+) -> None:
+    """:func:`epsilon_greedy`'s choice in one compiled pass (acting pays per NumPy call more than for the work, at a
+    handful of UAVs): entry (i, j) explores where its coin ``draws[i * d + j]`` < ``epsilon`` and then takes the
+    k-th valid sub-action, k = int(u * count) capped at count - 1 for its uniform u = ``draws[n d + j n + i]``, as
+    :func:`_kth_valid` picks it (no valid one: index 0)."""
+    n, d = greedy.shape
+    for i in range(n):
+        for j in range(d):
+            if not draws[i * d + j] < epsilon:
+                out[i, j] = greedy[i, j]
+                continue
+            count = 0
+            for w in range(masks.shape[2]):
+                count += masks[i, j, w]
+            k = min(np.int64(draws[n * d + j * n + i] * count), count - 1)
+            out[i, j] = 0
+            seen = 0
+            for w in range(masks.shape[2]):
+                seen += masks[i, j, w]
+                if seen > k:
+                    out[i, j] = w
+                    break
