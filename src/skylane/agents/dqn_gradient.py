@@ -48,14 +48,16 @@ def _dense_backward(
     (dX = dY W^T, dW = X^T dY, db = sum_b dY), ReLU's (zero where its output is zero), the block mask's (dW * mask);
     the first layer's dX is never needed."""
     grad = d_out
-    torch.mul(inputs[-1].t().mm(grad), net.block_mask, out=net.streams_out.weight.grad)
-    torch.sum(grad, 0, out=net.streams_out.bias.grad)
+    out_weight, out_bias = net.layer_params[-1]
+    torch.mul(inputs[-1].t().mm(grad), net.block_mask, out=out_weight.grad)
+    torch.sum(grad, 0, out=out_bias.grad)
     weight = output_weight
-    for i, layer in reversed(list(enumerate(net.dense_layers))):
+    for i in range(len(net.layer_params) - 2, -1, -1):
+        layer_weight, layer_bias = net.layer_params[i]
         grad = torch.ops.aten.threshold_backward(grad.mm(weight.t()), inputs[i + 1], 0)
-        torch.mm(inputs[i].t(), grad, out=layer.weight.grad)
-        torch.sum(grad, 0, out=layer.bias.grad)
-        weight = layer.weight
+        torch.mm(inputs[i].t(), grad, out=layer_weight.grad)
+        torch.sum(grad, 0, out=layer_bias.grad)
+        weight = layer_weight
 
 
 def _loss_gradient(

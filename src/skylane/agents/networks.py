@@ -14,6 +14,7 @@ from __future__ import annotations
 import itertools
 import math
 from collections.abc import Sequence
+from typing import Any
 
 import torch
 from torch import nn
@@ -118,26 +119,44 @@ class BranchingDuelingNet(nn.Module):
         # and back: the position in the flattened padded tensor [D * width] of each advantage column's own entry
         column = torch.cat([d * width + torch.arange(n) for d, n in enumerate(self.branch_sizes)])
         self.register_buffer("advantage_column", column, persistent=False)
+        self._hold_layers()
+
+    def _hold_layers(self) -> None:
+        """``layer_params``: (weight, bias) of each dense layer in forward order, the output layer's last, as a plain
+        tuple (nn.Module's attribute look-up of a parameter costs about a microsecond, a 32-row ReLU a few); the
+        Parameters themselves, so that in-place updates and ``.data`` moves (the flat buffers) keep them current."""
+        self.layer_params = tuple(
+            (layer.weight, layer.bias) for layer in [*self.dense_layers, self.streams_out]
+        )
+
+    def _apply(self, fn: Any, *args: Any, **kwargs: Any) -> BranchingDuelingNet:
+        """nn.Module's ``_apply`` (``.to``, ``.float``, ...), then the held parameters again (a conversion may make
+        new Parameters)."""
+        module = super()._apply(fn, *args, **kwargs)
+        self._hold_layers()
+        return module
 
     def hidden(self, obs: torch.Tensor, inputs: list[torch.Tensor] | None = None) -> torch.Tensor:
         """The streams' hidden activations [B, sum of stream widths]; each ReLU layer's input is appended to
         ``inputs`` where given (what a backward needs)."""
         x = obs
-        for layer in self.dense_layers:
+        for weight, bias in self.layer_params[:-1]:
             if inputs is not None:
                 inputs.append(x)
-            # .forward, not __call__: the module-call machinery (hooks) costs more than a 32-row ReLU
-            x = layer.forward(x).relu_()
+            # Dense.forward's call, without the module-call machinery (hooks), which costs more than a 32-row ReLU
+            x = torch.addmm(bias, x, weight).relu_()
         return x
 
     def output_weight(self) -> torch.Tensor:
         """The block-diagonal output layer's weight, off-block entries zeroed."""
-        return self.streams_out.weight * self.block_mask
+        return self.layer_params[-1][0] * self.block_mask
 
     def output(self, hidden: torch.Tensor, weight: torch.Tensor | None = None) -> torch.Tensor:
         """The D + 1 streams' outputs [B, n_values + sum of branch sizes] (the block-diagonal layer); ``weight``: its
         :meth:`output_weight`, where a caller reuses it."""
-        return torch.addmm(self.streams_out.bias, hidden, self.output_weight() if weight is None else weight)
+        return torch.addmm(
+            self.layer_params[-1][1], hidden, self.output_weight() if weight is None else weight
+        )
 
     def heads(self, out: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         """Output columns -> (V [B, 1, 1] shared, or [B, D, 1] per branch; A [B, D, width]): A[:, d, :n_d] is
