@@ -126,3 +126,24 @@ def test_the_direct_adam_step_is_torch_optims():
     assert torch.equal(
         optimizers[0].state[params[0]]["exp_avg_sq"], optimizers[1].state[params[1]]["exp_avg_sq"]
     )
+
+
+@pytest.mark.parametrize("algo", ["bddqn", "bdqn"])
+def test_the_stacked_forward_option_is_the_two_products_to_rounding(algo):
+    """agent.dqn.stacked_forward: s and s' through the online net as one 2B-row product. Its outputs are the two
+    B-row products' to float rounding (bit for bit where the BLAS treats rows independently, which is not assumed),
+    and a learner updated with it follows the default one to rounding over 30 updates."""
+    reference, _ = learners(algo, 4)
+    stacked, _ = learners(algo, 4, stacked_forward=True)
+    batches = synthetic_batches(6, 16, OBS_DIM, (5, 4), seed=1)
+    weight = stacked.online.output_weight()
+    out, next_out, inputs = dqn_gradient._stacked_forward(stacked.online, batches[0], weight)
+    net = reference.online
+    assert torch.allclose(out, net.output(net.hidden(batches[0].obs), weight), rtol=1e-5, atol=1e-6)
+    assert torch.allclose(next_out, net.output(net.hidden(batches[0].next_obs), weight), rtol=1e-5, atol=1e-6)
+    assert [x.shape[0] for x in inputs] == [16] * 4 and torch.equal(inputs[0], batches[0].obs)
+    reference.autograd = False
+    for i in range(30):
+        loss_a, loss_b = reference.update(batches[i % 6]), stacked.update(batches[i % 6])
+        assert torch.allclose(loss_a, loss_b, rtol=1e-4, atol=1e-6), f"loss of update {i}"
+    assert torch.allclose(reference.flat, stacked.flat, rtol=1e-4, atol=1e-5)

@@ -419,6 +419,13 @@ class DQNConfig(_Section):
         "branch that learns the present slot's reward alone); empty: gamma for every branch (the paper)",
     )
 
+    stacked_forward: bool = param(
+        False,
+        option=True,
+        doc="the update's online forward of s and s' as one product of 2 x batch_size rows instead of two (faster; "
+        "equal to rounding, bit for bit only where the BLAS treats rows independently)",
+    )
+
     def _check(self) -> None:
         if not self.hidden:
             raise ConfigError("hidden", [], "at least one trunk width, e.g. [256, 256]")

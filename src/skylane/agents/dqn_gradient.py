@@ -316,6 +316,22 @@ def _head_cpu(
     return d_out, q_taken, target
 
 
+def _stacked_forward(
+    net: BranchingDuelingNet, batch: Batch, weight: torch.Tensor
+) -> tuple[torch.Tensor, torch.Tensor, list[torch.Tensor]]:
+    """The online net's outputs for s and s' from one product of 2B rows per layer (``agent.dqn.stacked_forward``),
+    and each layer's input for s (what :func:`_dense_backward` needs): the first B rows of the stacked tensors, views.
+    Each row of a product is the same dot products, but a BLAS may block or vectorise a 2B-row product differently
+    from a B-row one, so it equals the two products to rounding, bit for bit only where the library treats rows
+    independently."""
+    n = batch.obs.shape[0]
+    inputs: list[torch.Tensor] = []
+    hidden = net.hidden(torch.cat([batch.obs, batch.next_obs]), inputs)
+    inputs.append(hidden)
+    out = net.output(hidden, weight)
+    return out[:n], out[n:], [x[:n] for x in inputs]
+
+
 @torch.no_grad()
 def td_loss_and_gradient(learner: Learner, batch: Batch) -> torch.Tensor:
     """The TD loss of ``batch`` (as :meth:`Learner.loss`) and its gradient w.r.t. the online net's parameters, written
@@ -323,14 +339,17 @@ def td_loss_and_gradient(learner: Learner, batch: Batch) -> torch.Tensor:
     dqn = learner.agent.dqn
     net, target_net = learner.online, learner.target
     # s and s' through the online net, s' through the target net (double Q), as separate GEMMs: the calls
-    # autograd's path makes, so that they agree bit for bit on any BLAS (one stacked GEMM would rely on the library
-    # treating rows independently)
+    # autograd's path makes, so that they agree bit for bit on any BLAS (one stacked GEMM, the option
+    # agent.dqn.stacked_forward, relies on the library treating rows independently)
     weight = net.output_weight()
-    inputs: list[torch.Tensor] = []
-    hidden = net.hidden(batch.obs, inputs)
-    inputs.append(hidden)
-    out = net.output(hidden, weight)
-    next_out = net.output(net.hidden(batch.next_obs), weight)
+    if dqn.stacked_forward:
+        out, next_out, inputs = _stacked_forward(net, batch, weight)
+    else:
+        inputs = []
+        hidden = net.hidden(batch.obs, inputs)
+        inputs.append(hidden)
+        out = net.output(hidden, weight)
+        next_out = net.output(net.hidden(batch.next_obs), weight)
     eval_out = None if target_net is None else target_net.output(target_net.hidden(batch.next_obs))
     head = _head_cpu if out.device.type == "cpu" and dqn.dueling == "max" else _head_torch
     d_out, q_taken, target = head(learner, batch, out, next_out, eval_out)
