@@ -235,9 +235,7 @@ class Learner:
         # the trunk is registered first, so its parameters open the flat buffer and its gradient is one slice
         self.trunk_size = sum(p.numel() for p in self.online.trunk.parameters())
         self.optimizer = _adam([self.flat], agent.dqn.lr)
-        # the online net's dense layers (weight, bias) in order, the output layer's last, and the advantages' output
-        # columns, for acting: Parameters are updated in place (views of self.flat), so these stay the net's own
-        self._act_layers = tuple((layer.weight, layer.bias) for layer in [*net.dense_layers, net.streams_out])
+        # for acting: the block mask and the advantages' output columns, held (not looked up through nn.Module)
         self._block_mask, self._advantage_index = net.block_mask, net.advantage_index.cpu().numpy()
         self.updates = 0
         # the reference path (autograd through :meth:`loss`, torch.optim's step) instead of the hand-written gradient
@@ -275,13 +273,12 @@ class Learner:
                     torch.from_numpy(masks).to(self.device),
                 )
                 return masked_argmax(self.q_values(net, obs_t, masks_t), masks_t).cpu().numpy()
-            # the layers' own addmm and ReLU calls (networks.BranchingDuelingNet.hidden / output), on the parameters
-            # held in _act_layers: nn.Module's attribute look-ups cost more than a 5-row ReLU
+            # net.output(net.hidden(obs)): the same addmm and ReLU calls, on the held layer_params and block mask
             x = torch.from_numpy(obs)
-            for weight, bias in self._act_layers[:-1]:
+            for weight, bias in net.layer_params[:-1]:
                 x = torch.addmm(bias, x, weight).relu_()
-            weight, bias = self._act_layers[-1]
-            out = torch.addmm(bias, x, weight * self._block_mask).numpy()  # net.output_weight()
+            weight, bias = net.layer_params[-1]
+            out = torch.addmm(bias, x, weight * self._block_mask).numpy()
         actions = np.empty(masks.shape[:2], dtype=np.int64)
         greedy_rows(out, masks, net.n_values, self._advantage_index, actions)
         return actions
