@@ -37,7 +37,7 @@ if TYPE_CHECKING:
     from skylane.agents.dqn import Learner
     from skylane.agents.replay import Batch
 
-__all__ = ["td_loss_and_gradient"]
+__all__ = ["branch_mask_rows", "greedy_rows", "td_loss_and_gradient"]
 
 
 def _dense_backward(
@@ -48,14 +48,16 @@ def _dense_backward(
     (dX = dY W^T, dW = X^T dY, db = sum_b dY), ReLU's (zero where its output is zero), the block mask's (dW * mask);
     the first layer's dX is never needed."""
     grad = d_out
-    torch.mul(inputs[-1].t().mm(grad), net.block_mask, out=net.streams_out.weight.grad)
-    torch.sum(grad, 0, out=net.streams_out.bias.grad)
+    out_weight, out_bias = net.layer_params[-1]
+    torch.mul(inputs[-1].t().mm(grad), net.block_mask, out=out_weight.grad)
+    torch.sum(grad, 0, out=out_bias.grad)
     weight = output_weight
-    for i, layer in reversed(list(enumerate(net.dense_layers))):
+    for i in range(len(net.layer_params) - 2, -1, -1):
+        layer_weight, layer_bias = net.layer_params[i]
         grad = torch.ops.aten.threshold_backward(grad.mm(weight.t()), inputs[i + 1], 0)
-        torch.mm(inputs[i].t(), grad, out=layer.weight.grad)
-        torch.sum(grad, 0, out=layer.bias.grad)
-        weight = layer.weight
+        torch.mm(inputs[i].t(), grad, out=layer_weight.grad)
+        torch.sum(grad, 0, out=layer_bias.grad)
+        weight = layer_weight
 
 
 def _loss_gradient(
@@ -151,6 +153,26 @@ def _greedy(out: np.ndarray, b: int, d: int, n_values: int, index: np.ndarray, v
             if best < 0 or q > best_q:
                 best, best_q = w, q
     return best
+
+
+@nb.njit(cache=True)
+def branch_mask_rows(mask: np.ndarray, n_tran: int, n_comm: int, joint: bool, out: np.ndarray) -> None:
+    """``ActionLayout.branch_masks`` of every row of the env ``mask`` [N, n_tran + n_comm] into ``out`` [N, D, width]
+    (:func:`_branch_mask` row by row), in one compiled call (acting)."""
+    for b in range(mask.shape[0]):
+        _branch_mask(mask, b, n_tran, n_comm, joint, out[b])
+
+
+@nb.njit(cache=True)
+def greedy_rows(
+    out: np.ndarray, masks: np.ndarray, n_values: int, index: np.ndarray, actions: np.ndarray
+) -> None:
+    """The greedy sub-actions [N, D] of the output columns ``out`` [N, n_out] under branch ``masks`` [N, D, width]
+    (max baseline) into ``actions``: :func:`_greedy` of every row and branch, the Q-values of Eq. 15 in torch's
+    order, ties to the lowest index (acting, skylane.agents.dqn.Learner.greedy_numpy)."""
+    for b in range(out.shape[0]):
+        for d in range(index.shape[0]):
+            actions[b, d] = _greedy(out, b, d, n_values, index, masks[b])
 
 
 @nb.njit(cache=True)
@@ -294,6 +316,22 @@ def _head_cpu(
     return d_out, q_taken, target
 
 
+def _stacked_forward(
+    net: BranchingDuelingNet, batch: Batch, weight: torch.Tensor
+) -> tuple[torch.Tensor, torch.Tensor, list[torch.Tensor]]:
+    """The online net's outputs for s and s' from one product of 2B rows per layer (``agent.dqn.stacked_forward``),
+    and each layer's input for s (what :func:`_dense_backward` needs): the first B rows of the stacked tensors, views.
+    Each row of a product is the same dot products, but a BLAS may block or vectorise a 2B-row product differently
+    from a B-row one, so it equals the two products to rounding, bit for bit only where the library treats rows
+    independently."""
+    n = batch.obs.shape[0]
+    inputs: list[torch.Tensor] = []
+    hidden = net.hidden(torch.cat([batch.obs, batch.next_obs]), inputs)
+    inputs.append(hidden)
+    out = net.output(hidden, weight)
+    return out[:n], out[n:], [x[:n] for x in inputs]
+
+
 @torch.no_grad()
 def td_loss_and_gradient(learner: Learner, batch: Batch) -> torch.Tensor:
     """The TD loss of ``batch`` (as :meth:`Learner.loss`) and its gradient w.r.t. the online net's parameters, written
@@ -301,14 +339,17 @@ def td_loss_and_gradient(learner: Learner, batch: Batch) -> torch.Tensor:
     dqn = learner.agent.dqn
     net, target_net = learner.online, learner.target
     # s and s' through the online net, s' through the target net (double Q), as separate GEMMs: the calls
-    # autograd's path makes, so that they agree bit for bit on any BLAS (one stacked GEMM would rely on the library
-    # treating rows independently)
+    # autograd's path makes, so that they agree bit for bit on any BLAS (one stacked GEMM, the option
+    # agent.dqn.stacked_forward, relies on the library treating rows independently)
     weight = net.output_weight()
-    inputs: list[torch.Tensor] = []
-    hidden = net.hidden(batch.obs, inputs)
-    inputs.append(hidden)
-    out = net.output(hidden, weight)
-    next_out = net.output(net.hidden(batch.next_obs), weight)
+    if dqn.stacked_forward:
+        out, next_out, inputs = _stacked_forward(net, batch, weight)
+    else:
+        inputs = []
+        hidden = net.hidden(batch.obs, inputs)
+        inputs.append(hidden)
+        out = net.output(hidden, weight)
+        next_out = net.output(net.hidden(batch.next_obs), weight)
     eval_out = None if target_net is None else target_net.output(target_net.hidden(batch.next_obs))
     head = _head_cpu if out.device.type == "cpu" and dqn.dueling == "max" else _head_torch
     d_out, q_taken, target = head(learner, batch, out, next_out, eval_out)
