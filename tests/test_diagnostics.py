@@ -56,6 +56,13 @@ def test_the_ceiling_tools_agree_with_each_other_and_the_oracle():
     assert flown["ho_rate"] == pytest.approx(planned["ho_rate_h0"], abs=1e-12)
     assert planned["optimality_h39"] == pytest.approx(1.0, abs=1e-12)
     assert planned["optimality_h0"] < planned["optimality_h2"] < 1.0
+    # seed by seed (a goal is judged per cell): the IQM is that of the per-seed values, and one seed is itself
+    two = rule_ceiling.measure(15, 2, 3, rules["myopic@vmax"])
+    assert two["per_seed"]["comm_optimality"][0] == flown["comm_optimality"]
+    assert two["comm_optimality"] == pytest.approx(
+        float(np.mean(two["per_seed"]["comm_optimality"])), abs=1e-15
+    )
+    assert planned["per_seed"]["optimality_h2"] == [planned["optimality_h2"]]
 
 
 def test_the_rule_ceiling_tunes_a3_over_offset_ttt_and_k(tmp_path, capsys):
@@ -195,3 +202,38 @@ def test_skylane_diagnose_foresight_writes_its_rows_and_refuses_a_bad_config(tmp
     (tmp_path / "bad.toml").write_text("[episode]\nduration = 0\n")
     result = CliRunner().invoke(app, [*argv, "--config", str(tmp_path / "bad.toml")])
     assert result.exit_code == 2 and "episode.duration" in result.output
+
+
+def test_the_spatial_goal_is_judged_cell_by_cell_against_the_same_seeds_references(tmp_path):
+    import importlib.util
+    from pathlib import Path
+
+    spec = importlib.util.spec_from_file_location(
+        "spatial_goal", Path(__file__).parents[1] / "tools" / "spatial_goal.py"
+    )
+    tool = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(tool)
+
+    def cell(label, **summary):
+        folder = tmp_path / "study" / "cells" / f"{label}-0123"
+        folder.mkdir(parents=True)
+        base = {"ho_rate": 0.2, "transport_return": 39.8, "collision_rate": 0.0, "comm_optimality": 0.9}
+        (folder / "result.json").write_text(json.dumps({"label": label, "summary": base | summary}))
+
+    cell("v-bddqn-v10-bs15-s0", comm_optimality=0.95)  # meets every mark of seed 0
+    cell("v-bddqn-v10-bs15-s1", comm_optimality=0.95)  # seed 1's tuned rule is 0.94: 0.95 < 0.96
+    cell("v-bddqn-v10-bs25-s0", comm_optimality=0.99, ho_rate=0.5)  # more handovers than A3@vmax
+    for seed in (0, 1):
+        cell(f"a3@vmax-v10-bs15-s{seed}", ho_rate=0.3)
+    cell("a3@vmax-v10-bs25-s0", ho_rate=0.3)
+    rule = "a3(off=4,ttt=0s,k=0)@vmax"
+    rules = [{"rule": rule, "n_bs": n, "per_seed": {"comm_optimality": [0.92, 0.94]}} for n in (15, 25)]
+    foresight = [{"n_bs": n, "per_seed": {"optimality_h1": [0.9, 0.9]}} for n in (15, 25)]
+    rows = tool.judge(tmp_path / "study", tool.references(rules, foresight, rule))
+    assert [(r["n_bs"], r["seed"], r["met"]) for r in rows] == [(15, 0, True), (15, 1, False), (25, 0, False)]
+    assert not rows[1]["marks"]["rule + 2"] and rows[1]["marks"]["planner h = 1"]
+    assert rows[2]["marks"] == {
+        "rule + 2": True, "planner h = 1": True, "HO < A3@vmax": False,
+        "transport >= 39.5": True, "collisions <= 1 %": True,
+    }  # fmt: skip
+    assert "| v | bddqn | 15 | 1 | 95.0 % | 96.0 % **x** |" in tool.table(rows)

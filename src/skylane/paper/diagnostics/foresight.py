@@ -61,7 +61,8 @@ def measure(
 ) -> dict[str, float]:
     """IQM over seeds of each horizon's comm optimality and HO rate (per episode, as the env's ``ho_rate``: the
     handovers of its UAVs / their flying slots; then the mean over episodes), in ``base``'s scenario (default: the
-    paper's; under a random channel the planner and the oracle see the SIRs the episode realises)."""
+    paper's; under a random channel the planner and the oracle see the SIRs the episode realises), and under
+    ``per_seed`` each seed's values (a goal is judged cell by cell)."""
     ratio = {h: [] for h in horizons}
     rate = {h: [] for h in horizons}
     for seed in range(seeds):
@@ -82,6 +83,10 @@ def measure(
     return {
         **{f"optimality_h{h}": float(iqm(np.asarray(ratio[h]))) for h in horizons},
         **{f"ho_rate_h{h}": float(iqm(np.asarray(rate[h]))) for h in horizons},
+        "per_seed": {
+            **{f"optimality_h{h}": [float(v) for v in ratio[h]] for h in horizons},
+            **{f"ho_rate_h{h}": [float(v) for v in rate[h]] for h in horizons},
+        },
     }
 
 

@@ -66,14 +66,16 @@ def measure(
     n_bs: int, seeds: int, episodes: int, factory: Callable[[], Any], base: SkylaneConfig | None = None
 ) -> dict[str, float]:
     """IQM over seeds of the per-seed episode means of KEYS, for one rule at one BS count of ``base``'s scenario
-    (default: the paper's)."""
+    (default: the paper's), and under ``per_seed`` those means seed by seed (a goal is judged cell by cell)."""
     per_seed = {key: [] for key in KEYS}
     for seed in range(seeds):
         cell = Cell("a3", TARGET_SPEED, n_bs, seed, 0, episodes, base or SkylaneConfig())
         summary = evaluate(cell.config(), factory(), episodes, seed=cell.eval_seed).summary
         for key in KEYS:
             per_seed[key].append(summary[key])
-    return {key: float(iqm(np.asarray(values))) for key, values in per_seed.items()}
+    return {key: float(iqm(np.asarray(values))) for key, values in per_seed.items()} | {
+        "per_seed": {key: [float(v) for v in values] for key, values in per_seed.items()}
+    }
 
 
 def main(argv: list[str] | None = None) -> None:
