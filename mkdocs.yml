@@ -7,14 +7,17 @@ theme:
   name: mkdocs
   navigation_depth: 3
 
-# docs/results holds every study's cells (tables, weights); the site takes each REPORT.md and its figures only, which
-# are all that a report links to. The raw speed files stay repository paths.
+# docs/results holds every study's cells (tables, weights); the site takes each REPORT.md (and a study's GOAL.md, its
+# goal cell by cell) and its figures only, which are all that a report links to. The raw speed files stay repository
+# paths.
 exclude_docs: |
   /results/**
   !/results/**/REPORT.md
+  !/results/**/GOAL.md
   !/results/**/figures/**
 not_in_nav: |
   /results/**/REPORT.md
+  /results/**/GOAL.md
 
 # What --strict turns into errors: a link to a missing page or file, a missing anchor, a nav entry without its page.
 validation:
