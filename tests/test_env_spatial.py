@@ -119,9 +119,10 @@ def test_the_conditional_map_forecasts_better_than_the_mean_map_from_the_same_me
 
 def test_the_conditional_forecast_is_the_mean_map_plus_the_decayed_deviation():
     """conditional_sir_forecast against the formula in NumPy: powers (dBm) rx_ahead_mean + rho (rx_now -
-    rx_now_mean), rho = exp(-travel / (w d_LoS + (1 - w) d_NLoS)), then Eq. 9 (own power over the others'); a link
-    whose power dwarfs the rest is capped."""
+    rx_now_mean), rho = exp(-travel / (w d_LoS + (1 - w) d_NLoS)), then Eq. 9 as skylane.radio.sir_db computes it;
+    a link whose power dwarfs the rest is capped."""
     from skylane.radio.fast import conditional_sir_forecast
+    from skylane.radio.link import SIR_CAP_DB, sir_db
 
     rng = np.random.default_rng(0)
     rows, n_bs = 6, 4
@@ -129,13 +130,12 @@ def test_the_conditional_forecast_is_the_mean_map_plus_the_decayed_deviation():
     now = now_mean + rng.normal(0.0, 6.0, (rows, n_bs))
     los = rng.integers(0, 2, (rows, n_bs)).astype(float)
     travel = rng.uniform(0.0, 40.0, rows)
-    now[0, 0], ahead[0, 0] = -20.0, -20.0  # 50+ dB above the rest: the SIR cap
+    now[0, 0] = ahead[0, 0] = now_mean[0, 0] = 20.0  # 70+ dB above the rest: the SIR cap
     out = np.empty((rows, n_bs))
-    conditional_sir_forecast(ahead, now_mean, now, los, travel, 37.0, 50.0, 0.0, 40.0, out)
+    conditional_sir_forecast(ahead, now_mean, now, los, travel, 37.0, 50.0, 0.0, SIR_CAP_DB, out)
     rho = np.exp(-travel[:, None] / (los * 37.0 + (1.0 - los) * 50.0))
-    p_mw = 10.0 ** ((ahead + rho * (now - now_mean)) / 10.0)
-    want = 10.0 * np.log10(p_mw / (p_mw.sum(axis=1, keepdims=True) - p_mw))
-    want[0, 0] = 40.0
+    want = sir_db(ahead + rho * (now - now_mean))
+    assert want[0, 0] == SIR_CAP_DB
     np.testing.assert_allclose(out, want, rtol=0, atol=1e-9)
 
 
