@@ -17,7 +17,7 @@ import argparse
 import json
 from pathlib import Path
 
-from skylane.files import atomic_write_text
+from skylane.files import atomic_write_text, read_json
 
 
 def references(
@@ -39,7 +39,7 @@ def judge(study: Path, refs: dict[tuple[int, int], dict[str, float]]) -> list[di
     """Every learned cell of ``study`` with its marks (a missing reference fails its mark)."""
     cells = {}
     for path in sorted((study / "cells").glob("*/result.json")):
-        record = json.loads(path.read_text())
+        record = read_json(path)
         cells[record["label"]] = record["summary"]
     rows = []
     for label, s in cells.items():
@@ -97,7 +97,7 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument("--rule", default="a3(off=4,ttt=0s,k=0)@vmax", help="the tuned causal rule's name")
     parser.add_argument("--json", type=Path, help="also write the rows as JSON")
     args = parser.parse_args(argv)
-    refs = references(json.loads(args.rules.read_text()), json.loads(args.foresight.read_text()), args.rule)
+    refs = references(read_json(args.rules), read_json(args.foresight), args.rule)
     rows = judge(args.study, refs)
     print(table(rows), end="")
     if args.json:
